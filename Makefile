@@ -1,0 +1,53 @@
+# splamd: the two set-up commands are `make demo` and `make test`; each installs what is missing,
+# builds, then runs. Everything else here is a step of those two.
+SHELL := /bin/bash
+JOBS ?= $(shell nproc)
+DEB_PACKAGES := build-essential cmake pkg-config git libeigen3-dev libspdlog-dev libfmt-dev \
+  libusb-1.0-0-dev catch2 libtomlplusplus-dev nlohmann-json3-dev libbenchmark-dev zlib1g-dev
+
+ifeq ($(SANITIZE),1)
+  BUILD_DIR ?= build-asan
+  CMAKE_FLAGS += -DCMAKE_BUILD_TYPE=Debug -DSPLAM_SANITIZE=address,undefined
+  TEST_ENV := ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
+else ifeq ($(TSAN),1)
+  BUILD_DIR ?= build-tsan
+  CMAKE_FLAGS += -DCMAKE_BUILD_TYPE=RelWithDebInfo -DSPLAM_SANITIZE=thread
+  TEST_ENV := TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1
+  # ThreadSanitizer runs the tests of the code that owns threads and shares memory.
+  CTEST_FLAGS += -L '^(rt|drivers|hil)$$'
+else
+  BUILD_DIR ?= build
+endif
+CTEST_FLAGS += --output-on-failure --timeout 900 -j $(JOBS)
+
+.PHONY: all deps configure build test bench demo clean
+
+all: build
+
+deps:
+	@missing=$$(for p in $(DEB_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null | grep -q 'install ok installed' || echo $$p; done); \
+	if [ -z "$$missing" ]; then echo "deps: all Debian packages present"; \
+	elif [ "$$(id -u)" = 0 ]; then echo "deps: installing $$missing"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing; \
+	else echo "deps: missing packages; run as root:"; \
+	  echo "  apt-get update && apt-get install -y $$missing"; exit 1; fi
+
+configure:
+	@cmake -S . -B $(BUILD_DIR) $(CMAKE_FLAGS) > /dev/null
+
+build: deps configure
+	cmake --build $(BUILD_DIR) -j $(JOBS)
+
+test: build
+	cd $(BUILD_DIR) && $(TEST_ENV) ctest $(CTEST_FLAGS)
+
+bench: build
+	@set -e; for b in $(BUILD_DIR)/bench/*; do [ -x "$$b" ] || continue; \
+	  echo "== $$b"; "$$b" --benchmark_min_time=0.2; done
+
+# The most complete end-to-end piece there is (see the README for what it runs).
+demo: build
+	@bash tools/demo.sh $(BUILD_DIR)
+
+clean:
+	rm -rf build build-asan build-tsan

@@ -1,0 +1,16 @@
+# Benchmarks (Google Benchmark), run by `make bench`, never by ctest: every bench_*.cpp here is one
+# executable in build/bench/.
+if(NOT benchmark_FOUND)
+  message(STATUS "Google Benchmark not found: benchmarks are not built")
+  return()
+endif()
+file(GLOB bench_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bench_*.cpp)
+foreach(f ${bench_srcs})
+  get_filename_component(stem ${f} NAME_WE)
+  string(REPLACE "_" "-" exe ${stem})
+  add_executable(${exe} ${f} $<TARGET_OBJECTS:splam_alloc_hook>)
+  set_target_properties(${exe} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)
+  target_compile_definitions(${exe} PRIVATE SPLAM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  target_link_libraries(${exe} PRIVATE benchmark::benchmark splam_host splam_hil splam_drivers splam_rt splam_core)
+  add_dependencies(${exe} splam_config_copy)
+endforeach()
