@@ -1,0 +1,192 @@
+#include "drivers/serial/serial_port.hpp"
+
+#include <fcntl.h>
+#include <sys/file.h>
+#include <sys/stat.h>
+#include <termios.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+#include <utility>
+
+#include "drivers/serial/fd_io.hpp"
+
+namespace splam::drivers {
+namespace {
+
+struct BaudEntry {
+  int baud;
+  speed_t speed;
+};
+
+constexpr BaudEntry kBauds[] = {
+    {50, B50},           {75, B75},           {110, B110},         {134, B134},
+    {150, B150},         {200, B200},         {300, B300},         {600, B600},
+    {1200, B1200},       {1800, B1800},       {2400, B2400},       {4800, B4800},
+    {9600, B9600},       {19200, B19200},     {38400, B38400},     {57600, B57600},
+    {115200, B115200},   {230400, B230400},   {460800, B460800},   {500000, B500000},
+    {576000, B576000},   {921600, B921600},   {1000000, B1000000}, {1152000, B1152000},
+    {1500000, B1500000}, {2000000, B2000000}, {2500000, B2500000}, {3000000, B3000000},
+    {3500000, B3500000}, {4000000, B4000000},
+};
+
+void set_error(std::string* error, const std::string& path, const std::string& why) {
+  if (error) *error = "serial port '" + path + "': " + why;
+}
+
+// Raw 8N1, no flow control, no modem control lines, VMIN=1/VTIME=0 so that with O_NONBLOCK an
+// empty read is EAGAIN and read() == 0 is a hang-up.
+bool configure_raw(int fd, speed_t speed, int* err) {
+  termios tio{};
+  if (::tcgetattr(fd, &tio) != 0) {
+    *err = errno;
+    return false;
+  }
+  ::cfmakeraw(&tio);
+  tio.c_cflag &= ~static_cast<tcflag_t>(CSTOPB | PARENB | CRTSCTS | CSIZE);
+  tio.c_cflag |= CS8 | CLOCAL | CREAD;
+  tio.c_iflag &= ~static_cast<tcflag_t>(IXON | IXOFF | IXANY);
+  tio.c_cc[VMIN] = 1;
+  tio.c_cc[VTIME] = 0;
+  if (::cfsetispeed(&tio, speed) != 0 || ::cfsetospeed(&tio, speed) != 0) {
+    *err = EINVAL;
+    return false;
+  }
+  if (::tcsetattr(fd, TCSANOW, &tio) != 0) {
+    *err = errno;
+    return false;
+  }
+  return true;
+}
+
+std::string open_reason(int e) {
+  switch (e) {
+    case ENOENT: return "no such device (ENOENT)";
+    case EACCES: return "permission denied (EACCES; is the user in group 'dialout'?)";
+    case EBUSY: return "device busy (EBUSY)";
+    case ENXIO: return "no device behind the path (ENXIO)";
+    case ENODEV: return "no such device (ENODEV)";
+    case EISDIR: return "is a directory";
+    default: return std::string(std::strerror(e)) + " (errno " + std::to_string(e) + ")";
+  }
+}
+
+}  // namespace
+
+std::optional<unsigned> baud_to_speed(int baud) {
+  for (const auto& b : kBauds)
+    if (b.baud == baud) return static_cast<unsigned>(b.speed);
+  return std::nullopt;
+}
+
+int speed_to_baud(unsigned speed) {
+  for (const auto& b : kBauds)
+    if (static_cast<unsigned>(b.speed) == speed) return b.baud;
+  return 0;
+}
+
+SerialPort::~SerialPort() { close(); }
+
+SerialPort::SerialPort(SerialPort&& other) noexcept
+    : fd_(std::exchange(other.fd_, -1)), baud_(other.baud_), path_(std::move(other.path_)) {}
+
+SerialPort& SerialPort::operator=(SerialPort&& other) noexcept {
+  if (this != &other) {
+    close();
+    fd_ = std::exchange(other.fd_, -1);
+    baud_ = other.baud_;
+    path_ = std::move(other.path_);
+  }
+  return *this;
+}
+
+bool SerialPort::open(const std::string& path, int baud, std::string* error) {
+  close();
+  path_ = path;
+  const auto speed = baud_to_speed(baud);
+  if (!speed) {
+    set_error(error, path, "baud " + std::to_string(baud) + " is not a rate termios supports");
+    return false;
+  }
+  const int fd = ::open(path.c_str(), O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
+  if (fd < 0) {
+    set_error(error, path, "cannot open: " + open_reason(errno));
+    return false;
+  }
+  if (!::isatty(fd)) {
+    ::close(fd);
+    set_error(error, path, "not a tty (not a serial device)");
+    return false;
+  }
+  // flock, not TIOCEXCL: root ignores TIOCEXCL. The lock belongs to this open file description, so
+  // a second open (even in this process) is refused until close().
+  if (::flock(fd, LOCK_EX | LOCK_NB) != 0) {
+    const int e = errno;
+    ::close(fd);
+    if (e == EWOULDBLOCK)
+      set_error(error, path, "busy: locked by another process or handle (flock)");
+    else
+      set_error(error, path, std::string("cannot lock: ") + std::strerror(e));
+    return false;
+  }
+  int err = 0;
+  if (!configure_raw(fd, static_cast<speed_t>(*speed), &err)) {
+    ::close(fd);
+    set_error(error, path,
+              "cannot set raw 8N1 at " + std::to_string(baud) + " baud: " + std::strerror(err));
+    return false;
+  }
+  ::tcflush(fd, TCIOFLUSH);  // nothing stale from before we owned it
+  fd_ = fd;
+  baud_ = baud;
+  return true;
+}
+
+bool SerialPort::reopen(std::string* error) {
+  const std::string path = path_;
+  const int baud = baud_;
+  close();
+  if (path.empty() || baud == 0) {
+    if (error) *error = "serial port: reopen() before any successful open()";
+    return false;
+  }
+  return open(path, baud, error);
+}
+
+IoResult SerialPort::read_some(std::span<std::uint8_t> out, int timeout_ms) {
+  return detail::fd_read_some(fd_, out, timeout_ms);
+}
+
+IoResult SerialPort::write_all(std::span<const std::uint8_t> data, int timeout_ms) {
+  return detail::fd_write_all(fd_, data, timeout_ms);
+}
+
+bool SerialPort::set_baud(int baud) {
+  if (fd_ < 0) return false;
+  const auto speed = baud_to_speed(baud);
+  if (!speed) return false;
+  termios tio{};
+  if (::tcgetattr(fd_, &tio) != 0) return false;
+  if (::cfsetispeed(&tio, static_cast<speed_t>(*speed)) != 0 ||
+      ::cfsetospeed(&tio, static_cast<speed_t>(*speed)) != 0)
+    return false;
+  if (::tcsetattr(fd_, TCSANOW, &tio) != 0) return false;
+  baud_ = baud;
+  return true;
+}
+
+void SerialPort::flush_input() {
+  if (fd_ >= 0) ::tcflush(fd_, TCIFLUSH);
+}
+
+bool SerialPort::drain() { return fd_ >= 0 && ::tcdrain(fd_) == 0; }
+
+void SerialPort::close() {
+  if (fd_ >= 0) {
+    ::close(fd_);  // releases the flock too
+    fd_ = -1;
+  }
+}
+
+}  // namespace splam::drivers
