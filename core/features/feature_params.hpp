@@ -1,0 +1,67 @@
+#pragma once
+// Every threshold of the feature extractor, with its unit in its name. Defaults are for the
+// URG-04LX (0.3516 deg step, range noise about 1% of the range) and hold for the CARMEN lasers.
+#include <cstdint>
+
+namespace splam::core {
+
+struct FeatureParams {
+  // --- scan to points
+  double min_range_m = 0.02;  // below: a sensor code, never a distance
+  double max_range_m = 8.0;   // beams beyond are not used for features (noise grows with range)
+  /// Expected range noise, sigma(r) = max(range_noise_min_m, range_noise_fraction * r); the
+  /// split, merge, inlier and curvature tests scale with it.
+  double range_noise_fraction = 0.01;
+  double range_noise_min_m = 0.01;
+
+  // --- first segmentation: Dietmayer, break when |p_a p_b| > C0 + C1 * min(r_a, r_b)
+  /// C1 = sqrt(2 (1 - cos dphi)) comes from the actual angle between the two beams. C0: a wall at
+  /// 70 deg incidence and 4 m has points 4 m * 0.00614 / cos(70 deg) = 0.072 m apart; with 1%
+  /// range noise (sigma 0.04 m each, 0.057 m on the difference) 0.072 + 4 * 0.057 = 0.30 m keeps
+  /// it in one cluster (C1 * r adds only 0.025 m there). Clusters are cut again by split-and-merge.
+  double cluster_c0_m = 0.30;
+  int min_points = 6;  // a cluster or feature with fewer points is dropped
+
+  // --- second segmentation: split-and-merge (Pavlidis and Horowitz)
+  /// A piece is split at its farthest point from the chord when that distance exceeds
+  /// split_threshold_m + split_noise_sigmas * sigma(range of that point).
+  double split_threshold_m = 0.03;
+  double split_noise_sigmas = 3.0;
+  /// Adjacent pieces merge when their union's line fits within RMS
+  /// merge_threshold_m + merge_noise_sigmas * sigma(mean range).
+  double merge_threshold_m = 0.005;
+  double merge_noise_sigmas = 1.3;
+
+  // --- lines and curves
+  /// D_min: pieces shorter than this (chord length) are curve candidates; a run of at least
+  /// curve_min_run such non-collinear pieces becomes one curve (the paper's lambda_min).
+  double curve_min_segment_m = 0.5;
+  int curve_min_run = 2;
+  /// A piece longer than D_min is also a curve candidate when a parabola in its line frame has a
+  /// curvature term with |t| >= curve_t_min and a sagitta (over the piece) of at least
+  /// curve_min_sagitta_m (real walls are not perfectly flat; this keeps them lines).
+  double curve_t_min = 6.0;
+  double curve_min_sagitta_m = 0.015;
+  /// A curve whose fit is worse than curve_max_rms_sigmas * sigma falls back to its line pieces.
+  double curve_max_rms_sigmas = 2.0;
+  int curve_lmeds_iterations = 2;      // LMedS correction passes on curves
+  double curve_lmeds_clamp_sigmas = 2.5;  // residuals beyond this robust sigma are pulled in
+
+  // --- LMedS lines (random sampling, Rousseeuw): draws for confidence P at outlier fraction e
+  /// are ceil(log(1 - P) / log(1 - (1 - e)^2)) = 17 at P 0.99, e 0.5.
+  double lmeds_confidence = 0.99;
+  double lmeds_outlier_fraction = 0.5;
+  double lmeds_inlier_sigmas = 2.5;  // inliers within this many robust sigmas
+  /// LMedS runs only when the least-squares line shows outliers: a residual above
+  /// lmeds_trigger_sigmas * sigma(range). Clean pieces keep the least-squares line.
+  double lmeds_trigger_sigmas = 3.5;
+  std::uint64_t lmeds_seed = 0x5eed5eedULL;  // mixed with the scan's sequence number
+
+  // --- end kinds
+  /// The nearest valid beam beyond an end (within end_search_beams) nearer by more than this
+  /// marks an occlusion; no valid beam there (no return, out of range) marks the field of view.
+  double end_occlusion_margin_m = 0.10;
+  int end_search_beams = 3;
+};
+
+}  // namespace splam::core
