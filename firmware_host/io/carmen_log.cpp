@@ -105,6 +105,10 @@ bool CarmenReader::open(const std::filesystem::path& path) {
   return true;
 }
 
+std::int64_t CarmenReader::file_offset() const {
+  return file_ != nullptr ? static_cast<std::int64_t>(gzoffset(file_)) : 0;
+}
+
 bool CarmenReader::read_line() {
   line_.clear();
   line_offset_ = offset_;

@@ -111,6 +111,8 @@ class CarmenReader {
   std::uint64_t flaser_count() const { return flaser_count_; }
   std::uint64_t odom_count() const { return odom_count_; }
   std::uint64_t lines() const { return line_number_; }
+  /// Bytes of the file consumed so far (compressed bytes for gzip): for progress against the size.
+  std::int64_t file_offset() const;
 
  private:
   bool read_line();

@@ -1,0 +1,235 @@
+#include "firmware_host/eval/offline.hpp"
+
+#include <zlib.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <memory>
+
+#include "firmware_host/io/map_export.hpp"
+#include "rt/alloc_counter.hpp"
+
+namespace splam::host::eval {
+
+namespace fs = std::filesystem;
+using core::Pose2;
+
+bool looks_gmapping_corrected(const fs::path& log) {
+  if (log.filename().string().find("corrected") != std::string::npos) return true;
+  gzFile f = gzopen(log.c_str(), "rb");
+  if (f == nullptr) return false;
+  char buf[8192];
+  bool found = false;
+  for (int i = 0; i < 20000 && gzgets(f, buf, sizeof buf) != nullptr; ++i) {
+    if (std::strncmp(buf, "NEFF ", 5) == 0) {
+      found = true;
+      break;
+    }
+  }
+  gzclose(f);
+  return found;
+}
+
+namespace {
+
+double seconds_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+}  // namespace
+
+bool run_offline(const OfflineOptions& opt, OfflineResult& res) {
+  const auto wall0 = std::chrono::steady_clock::now();
+  res = OfflineResult{};
+  io::CarmenReader reader(opt.carmen);
+  if (!reader.open(opt.log)) {
+    res.error = reader.error();
+    return false;
+  }
+  res.known_poses = opt.known_poses.value_or(looks_gmapping_corrected(opt.log));
+  std::error_code ec;
+  const std::uintmax_t file_size = fs::file_size(opt.log, ec);
+
+  io::EventLog events;
+  if (!opt.out_dir.empty()) {
+    fs::create_directories(opt.out_dir, ec);
+    if (ec) {
+      res.error = "cannot create output folder " + opt.out_dir.string() + ": " + ec.message();
+      return false;
+    }
+    if (!events.open(opt.out_dir / "events.log", res.error)) return false;
+  }
+  auto note = [&](double t_s, const std::string& text) {
+    res.notes.push_back(text);
+    events.event(t_s, text);
+  };
+
+  // The localizer is built once the first laser line has told us the laser offset (a PARAM line
+  // may come first).
+  std::unique_ptr<core::Localizer> loc;
+  core::LocalizerParams lp = opt.localizer;
+
+  std::vector<io::TrajectoryRow> rows;
+  std::vector<io::ClfPoseEdit> edits;
+  std::vector<double> latency_us;
+  rows.reserve(1 << 16);
+  edits.reserve(1 << 16);
+  latency_us.reserve(1 << 16);
+  res.estimate.reserve(1 << 16);
+
+  auto rec = std::make_unique<io::CarmenRecord>();
+  std::uint64_t scans = 0, allocations = 0;
+  double first_t = 0.0, last_t = 0.0, distance_m = 0.0;
+  Pose2 last_odo;
+  int fallback_run = 0;
+  bool map_full_noted = false;
+  const bool tty = opt.progress;
+  const auto loop0 = std::chrono::steady_clock::now();
+
+  while (reader.next(*rec)) {
+    if (rec->kind != io::CarmenKind::kFlaser && rec->kind != io::CarmenKind::kRobotLaser) continue;
+    const double t = rec->ipc_timestamp.s;
+    if (!loc) {
+      lp.T_base_laser = {reader.laser_offset_x_m(), 0.0, 0.0};
+      res.laser_offset_x_m = reader.laser_offset_x_m();
+      res.laser_offset_source = reader.laser_offset_source();
+      loc = std::make_unique<core::Localizer>(opt.features, lp, opt.map);
+      // The map frame starts at the first pose of the log, as the log's own poses do.
+      loc->reset(res.known_poses ? rec->pose : rec->odom);
+      first_t = t;
+      last_odo = rec->odom;
+      char buf[256];
+      std::snprintf(buf, sizeof buf, "started offline run over %s (laser offset x %.3f m from %s)",
+                    opt.log.string().c_str(), res.laser_offset_x_m, res.laser_offset_source.c_str());
+      note(t, buf);
+      if (res.known_poses)
+        note(t, "GMapping-corrected log (no raw odometry): mapping from the given poses, no localization");
+    }
+    // FLASER: odometry in the second triple; ROBOTLASER1: robot pose in the second triple.
+    const Pose2 odo = rec->odom;
+    const std::uint64_t a0 = rt::total_allocations();
+    const auto t0 = std::chrono::steady_clock::now();
+    const core::LocalizationResult r =
+        res.known_poses ? loc->process_known_pose(rec->scan, rec->pose) : loc->process(rec->scan, odo);
+    const auto t1 = std::chrono::steady_clock::now();
+    allocations += rt::total_allocations() - a0;
+    latency_us.push_back(std::chrono::duration<double, std::micro>(t1 - t0).count());
+
+    distance_m += (odo.translation() - last_odo.translation()).norm();
+    last_odo = odo;
+    last_t = t;
+    ++scans;
+
+    io::TrajectoryRow row;
+    row.set_time_text(rec->ipc_timestamp.text.data());
+    row.t_s = t;
+    row.est = r.T_map_base;
+    row.odo = odo;
+    row.matched = r.matched;
+    row.quality = r.quality;
+    rows.push_back(row);
+    res.estimate.push_back({t, r.T_map_base});
+    if (rec->kind == io::CarmenKind::kFlaser)
+      edits.push_back({rec->line_offset, rec->pose_fields_begin, rec->pose_fields_end, r.T_map_base});
+
+    if (r.status == core::LocStatus::kPredictionOnly) {
+      ++res.prediction_only;
+      ++fallback_run;
+    } else {
+      if (fallback_run >= 10) {
+        char buf[128];
+        std::snprintf(buf, sizeof buf, "back to localized after %d scans on odometry prediction only", fallback_run);
+        note(t, buf);
+      }
+      fallback_run = 0;
+    }
+    if (fallback_run == 10) note(t, "10 consecutive scans with too few matches: prediction only");
+    if (r.map_full && !map_full_noted) {
+      map_full_noted = true;
+      note(t, "map full: new features refused");
+    }
+    if (tty && scans % 200 == 0) {
+      const double wall = seconds_since(loop0);
+      const double pct = file_size > 0 ? 100.0 * static_cast<double>(reader.file_offset()) / file_size : 0.0;
+      std::fprintf(stderr, "\r%s: %llu scans  %5.1f%%  %6.0fx real time  %d features   ",
+                   opt.log.filename().c_str(), static_cast<unsigned long long>(scans), pct,
+                   wall > 0 ? (last_t - first_t) / wall : 0.0, loc->map().size());
+      std::fflush(stderr);
+    }
+    if (opt.max_scans > 0 && scans >= opt.max_scans) break;
+  }
+  const double loop_wall = seconds_since(loop0);
+  if (tty) std::fputc('\n', stderr);
+  res.issues = reader.issue_count();
+  for (const auto& is : reader.issues()) note(last_t, "malformed line: " + is.to_string());
+  if (scans == 0 || !loc) {
+    res.error = opt.log.string() + ": no FLASER or ROBOTLASER1 lines";
+    return false;
+  }
+
+  io::RunSummary& s = res.summary;
+  s.mode = "offline";
+  s.input = opt.log.string();
+  s.scans = scans;
+  s.distance_m = distance_m;
+  s.duration_s = last_t - first_t;
+  s.features = loc->map().size();
+  s.srt_nodes = 0;
+  s.latency_us = io::percentiles(latency_us);
+  s.allocations_after_init = allocations;
+  res.realtime_factor = loop_wall > 0 ? s.duration_s / loop_wall : 0.0;
+  s.extra["known_poses"] = res.known_poses;
+  s.extra["laser_offset_x_m"] = res.laser_offset_x_m;
+  s.extra["laser_offset_source"] = res.laser_offset_source;
+  s.extra["beam_angles"] =
+      opt.carmen.angles == io::BeamAngleConvention::kCarmenStep ? "carmen_step" : "even_spread";
+  s.extra["no_return_threshold_m"] = opt.carmen.no_return_threshold_m;
+  s.extra["prediction_only_scans"] = res.prediction_only;
+  s.extra["malformed_lines"] = res.issues;
+  s.extra["map_refused"] = loc->map().refused();
+  s.extra["realtime_factor"] = res.realtime_factor;
+  if (!opt.config_source.empty()) s.extra["config"] = opt.config_source;
+
+  if (!opt.out_dir.empty()) {
+    const std::vector<io::MapSpline> splines = io::export_map(loc->map());
+    std::string err;
+    bool ok = io::write_trajectory_csv(opt.out_dir / "trajectory.csv", rows, err) &&
+              io::write_map_json(opt.out_dir / "map.json", splines, err) &&
+              io::write_corrected_clf(opt.log, opt.out_dir / "corrected.clf", edits, err);
+    if (ok) {
+      io::SvgLayers layers;
+      std::vector<Pose2> est_poses;
+      est_poses.reserve(rows.size());
+      for (const auto& row : rows) {
+        layers.estimated_path.push_back(row.est.translation());
+        // Odometry drawn from the same start as the estimate: its own frame is the map frame here.
+        if (!res.known_poses) layers.odometry_path.push_back(row.odo.translation());
+        est_poses.push_back(row.est);
+      }
+      layers.title = opt.log.filename().string() + (res.known_poses ? " (mapped from given poses)" : "");
+      ok = io::write_map_svg(opt.out_dir / "map.svg", splines, layers, err) &&
+           io::write_occupancy_map(opt.out_dir / "map", splines, est_poses, io::OccupancyParams{}, err);
+    }
+    if (!ok) {
+      res.error = err;
+      return false;
+    }
+    s.wall_s = seconds_since(wall0);
+    char buf[200];
+    std::snprintf(buf, sizeof buf, "finished: %llu scans, %d features, %.0fx real time",
+                  static_cast<unsigned long long>(scans), s.features, res.realtime_factor);
+    note(last_t, buf);
+    if (!io::write_summary_json(opt.out_dir / "summary.json", s, err)) {
+      res.error = err;
+      return false;
+    }
+  } else {
+    s.wall_s = seconds_since(wall0);
+  }
+  return true;
+}
+
+}  // namespace splam::host::eval

@@ -1,0 +1,55 @@
+#pragma once
+// An offline run of the core localizer over a CARMEN log (what splam-offline does), as a library
+// call so tests can run it in-process. Odometry is the FLASER odometry slot (the logs' FLASER
+// odometry is interpolated at the scan time; mit-csail has no other). GMapping-corrected logs
+// (detected by NEFF lines or "corrected" in the name, or forced) have no raw odometry: they are
+// mapped from their given poses with process_known_pose().
+#include <cstdint>
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "core/features/feature_params.hpp"
+#include "core/localization/localizer.hpp"
+#include "core/map/feature_map.hpp"
+#include "firmware_host/eval/relations.hpp"
+#include "firmware_host/io/carmen_log.hpp"
+#include "firmware_host/io/run_outputs.hpp"
+
+namespace splam::host::eval {
+
+struct OfflineOptions {
+  std::filesystem::path log;
+  std::filesystem::path out_dir;    // empty: no files written
+  io::CarmenSettings carmen;
+  core::FeatureParams features;
+  core::LocalizerParams localizer;  // T_base_laser is set from the laser offset in force
+  core::MapParams map;
+  std::optional<bool> known_poses;  // nullopt: detect
+  bool progress = false;            // a progress line on stderr
+  std::uint64_t max_scans = 0;      // 0: all
+  std::string config_source;        // for summary.json
+};
+
+struct OfflineResult {
+  std::string error;                // set when the run failed
+  io::RunSummary summary;
+  bool known_poses = false;
+  double laser_offset_x_m = 0.0;
+  std::string laser_offset_source;
+  std::uint64_t issues = 0;         // malformed lines
+  std::uint64_t prediction_only = 0;  // scans that kept the prediction
+  double realtime_factor = 0.0;     // duration_s / wall_s (processing loop)
+  std::vector<TimedPose> estimate;  // one per scan (for scoring against relations in-process)
+  std::vector<std::string> notes;   // what the run said (also in events.log)
+};
+
+/// True when the log looks GMapping-corrected (NEFF lines in its first lines, or "corrected" in
+/// the file name).
+bool looks_gmapping_corrected(const std::filesystem::path& log);
+
+/// Runs the localizer over the log and, when out_dir is set, writes the run-output files.
+bool run_offline(const OfflineOptions& options, OfflineResult& result);
+
+}  // namespace splam::host::eval
