@@ -1,0 +1,744 @@
+#include "core/localization/localizer.hpp"
+
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+namespace splam::core {
+
+namespace {
+constexpr int kObsSamples = 64;       // samples of an observed curve (map frame)
+constexpr int kRecordCapacity = 1024;
+constexpr int kMaxAssoc = 4;
+
+inline Vec2 perp(const Vec2& v) { return {-v.y(), v.x()}; }
+}  // namespace
+
+const char* loc_status_name(LocStatus s) {
+  switch (s) {
+    case LocStatus::kInitialized: return "initialized";
+    case LocStatus::kLocalized: return "localized";
+    case LocStatus::kPredictionOnly: return "prediction_only";
+  }
+  return "?";
+}
+
+struct Localizer::Association {
+  int slot = -1;
+  double score_m = 0.0;  // mean distance of the overlapping observed samples to the map curve
+  double overlap_m = 0.0;
+  int points = 0;        // points matched to it in the last solve
+};
+
+struct Localizer::Observation {
+  int feature = 0;
+  bool usable = false;
+  int sample_count = 0;
+  std::array<Vec2, kObsSamples> samples_laser;
+  std::array<Vec2, kObsSamples> samples;  // map frame at the current pose
+  std::array<Vec2, kMaxControlPoints> ctrl;  // map frame
+  int ctrl_count = 0;
+  int assoc_count = 0;
+  std::array<Association, kMaxAssoc> assoc;
+};
+
+struct Localizer::Workspace {
+  std::vector<Observation> obs;  // kMaxFeatures
+  int obs_count = 0;
+  std::vector<int> candidates;
+  struct SolverPoint {
+    Vec2 p_base;
+    int obs;
+    std::array<int, kMaxAssoc> seg;
+    int assoc = -1;  // which association it matched last
+  };
+  std::vector<SolverPoint> points;
+  int point_count = 0;
+  std::vector<Vec2> map_points;  // scratch: points of one feature in the map frame
+  std::vector<Vec2> inliers;
+  std::vector<float> beam_range;  // per beam, -1 unknown
+  struct Recent {
+    int slot;
+    std::uint32_t id;
+  };
+  std::vector<Recent> recent;
+  int recent_count = 0;
+  std::vector<int> touched;  // slots updated or added this scan
+  int touched_count = 0;
+  std::vector<ScanRecord> records;
+  int record_head = 0, record_count = 0;
+  ScanGeometry geometry;
+  bool have_geometry = false;
+  std::uint32_t beam_count = 0;
+};
+
+Localizer::Localizer(const FeatureParams& feature_params, const LocalizerParams& params, const MapParams& map_params)
+    : params_(params),
+      extractor_(feature_params),
+      map_(map_params),
+      features_(std::make_unique<FeatureSet>()),
+      ws_(std::make_unique<Workspace>()) {
+  params_.max_associations = std::clamp(params_.max_associations, 1, kMaxAssoc);
+  params_.max_candidates = std::max(params_.max_candidates, 1);
+  params_.max_points = std::max(params_.max_points, 10);
+  params_.recent_capacity = std::max(params_.recent_capacity, 1);
+  ws_->obs.resize(kMaxFeatures);
+  ws_->candidates.resize(static_cast<std::size_t>(params_.max_candidates) * 4);
+  ws_->points.resize(static_cast<std::size_t>(params_.max_points));
+  ws_->map_points.resize(kMaxBeams);
+  ws_->inliers.resize(kMaxBeams);
+  ws_->beam_range.resize(kMaxBeams);
+  ws_->recent.resize(static_cast<std::size_t>(params_.recent_capacity));
+  ws_->touched.resize(kMaxFeatures * 2);
+  ws_->records.resize(kRecordCapacity);
+  reset({});
+}
+
+Localizer::~Localizer() = default;
+
+void Localizer::reset(const Pose2& T_map_base_initial) {
+  map_.clear();
+  T_map_base_ = T_map_base_initial;
+  P_.setZero();
+  initialized_ = false;
+  consecutive_fallbacks_ = 0;
+  quality_ = 1.0;
+  scan_count_ = 0;
+  ws_->recent_count = 0;
+  ws_->record_head = ws_->record_count = 0;
+  last_ = {};
+}
+
+int Localizer::record_count() const { return ws_->record_count; }
+const ScanRecord& Localizer::record(int i) const {
+  const int idx = (ws_->record_head + i) % kRecordCapacity;
+  return ws_->records[static_cast<std::size_t>(idx)];
+}
+
+void Localizer::push_record(const LocalizationResult& r, std::int64_t stamp_ns, const Pose2& T_odom_base) {
+  Workspace& w = *ws_;
+  int idx;
+  if (w.record_count < kRecordCapacity) {
+    idx = (w.record_head + w.record_count++) % kRecordCapacity;
+  } else {
+    idx = w.record_head;
+    w.record_head = (w.record_head + 1) % kRecordCapacity;
+  }
+  ScanRecord& rec = w.records[static_cast<std::size_t>(idx)];
+  rec.stamp_ns = stamp_ns;
+  rec.scan = scan_count_;
+  rec.T_map_base = r.T_map_base;
+  rec.T_odom_base = T_odom_base;
+  rec.covariance = r.covariance;
+  rec.quality = static_cast<float>(r.quality);
+  rec.status = r.status;
+}
+
+LocalizationResult Localizer::process(const LaserScan& scan, const Pose2& T_odom_base) {
+  ws_->geometry = scan.geometry;
+  ws_->beam_count = scan.beam_count;
+  ws_->have_geometry = true;
+  extractor_.extract(scan, *features_);
+  return run(*features_, T_odom_base, nullptr);
+}
+
+LocalizationResult Localizer::process_known_pose(const LaserScan& scan, const Pose2& T_map_base) {
+  ws_->geometry = scan.geometry;
+  ws_->beam_count = scan.beam_count;
+  ws_->have_geometry = true;
+  extractor_.extract(scan, *features_);
+  return run(*features_, T_map_base, &T_map_base);
+}
+
+LocalizationResult Localizer::process_features(const FeatureSet& features, const Pose2& T_odom_base) {
+  ws_->have_geometry = false;
+  return run(features, T_odom_base, nullptr);
+}
+
+void Localizer::predict(const Pose2& T_odom_base, Pose2& T_pred, Eigen::Matrix3d& P_pred) const {
+  const Pose2 d = between(T_odom_last_, T_odom_base);
+  T_pred = T_map_base_ * d;
+  const double c = std::cos(T_map_base_.th_rad), s = std::sin(T_map_base_.th_rad);
+  Eigen::Matrix3d J = Eigen::Matrix3d::Identity();
+  J(0, 2) = -s * d.x_m - c * d.y_m;
+  J(1, 2) = c * d.x_m - s * d.y_m;
+  const double dist = std::hypot(d.x_m, d.y_m);
+  const double st = params_.noise_trans_floor_m + params_.noise_trans_per_m * dist;
+  const double sr = params_.noise_rot_floor_rad + params_.noise_rot_per_m * dist +
+                    params_.noise_rot_per_rad * std::abs(d.th_rad);
+  Eigen::Matrix3d Q = Eigen::Matrix3d::Zero();
+  Q(0, 0) = Q(1, 1) = st * st;
+  Q(2, 2) = sr * sr;
+  P_pred = J * P_ * J.transpose() + Q;
+}
+
+void Localizer::prepare_observations(const FeatureSet& fs, const Pose2& T_map_base, bool reset_assoc) {
+  Workspace& w = *ws_;
+  const Pose2 T_map_laser = T_map_base * params_.T_base_laser;
+  w.obs_count = 0;
+  for (int i = 0; i < fs.count; ++i) {
+    const Feature& f = fs.items[static_cast<std::size_t>(i)];
+    Observation& o = w.obs[static_cast<std::size_t>(w.obs_count++)];
+    o.feature = i;
+    if (reset_assoc) o.assoc_count = 0;
+    const double len = f.length_m > 0.0 ? f.length_m : f.curve.length();
+    const double step = std::max(0.05, len / (kObsSamples - 1));
+    o.sample_count = f.curve.empty() ? 0 : f.curve.sample_equal_arclength(step, o.samples_laser);
+    o.usable = o.sample_count >= 2 && (f.last_point - f.first_point + 1) >= 3;
+    for (int k = 0; k < o.sample_count; ++k)
+      o.samples[static_cast<std::size_t>(k)] = T_map_laser.transform(o.samples_laser[static_cast<std::size_t>(k)]);
+    const auto cps = f.curve.control_points();
+    o.ctrl_count = static_cast<int>(cps.size());
+    for (int k = 0; k < o.ctrl_count; ++k)
+      o.ctrl[static_cast<std::size_t>(k)] = T_map_laser.transform(cps[static_cast<std::size_t>(k)]);
+  }
+}
+
+// Fig. 5 and 6 of the paper on the polylines of both curves.
+bool Localizer::concordance(Observation& o, int slot, Association& a) {
+  const std::span<const Vec2> obs{o.samples.data(), static_cast<std::size_t>(o.sample_count)};
+  const std::span<const Vec2> mp = map_.polyline(slot);
+  const double len_o = polyline_length(obs);
+  const double len_m = polyline_length(mp);
+  if (len_o <= 0.0 || len_m <= 0.0) return false;
+  constexpr double kEndTol = 0.01;
+  auto is_map_end = [&](const FeatureClosest& c) {
+    return c.at_end != 0 || c.s_m <= kEndTol || c.s_m >= len_m - kEndTol;
+  };
+  // a: the observed start; b its closest point on the map curve.
+  const FeatureClosest b = closest_on_polyline(mp, obs.front());
+  double so0 = 0.0, sm0 = b.s_m;
+  if (is_map_end(b)) so0 = closest_on_polyline(obs, b.point).s_m;  // c
+  // d: the observed end; e its closest point on the map curve.
+  const FeatureClosest e = closest_on_polyline(mp, obs.back());
+  double so1 = len_o, sm1 = e.s_m;
+  if (is_map_end(e)) so1 = closest_on_polyline(obs, e.point).s_m;  // f
+  if (so1 - so0 < params_.min_overlap_m) return false;
+  const bool forward = sm1 >= sm0;
+  double lo = so1 - so0;
+  double lm = std::abs(sm1 - sm0);
+  if (lm < params_.min_overlap_m) return false;
+  // Equal arc lengths: trim the longer at both ends when they differ by more than l_max.
+  if (std::abs(lo - lm) > params_.l_max_m) {
+    if (lo > lm) {
+      const double cut = 0.5 * (lo - lm);
+      so0 += cut;
+      so1 -= cut;
+      lo = lm;
+    } else {
+      const double cut = 0.5 * (lm - lo);
+      if (forward) { sm0 += cut; sm1 -= cut; } else { sm0 -= cut; sm1 += cut; }
+      lm = lo;
+    }
+  }
+  // Fig. 6: each end of the (trimmed) observed part close to the matching end of the map part.
+  const Vec2 o0 = point_at_length(obs, so0), o1 = point_at_length(obs, so1);
+  const Vec2 m0 = point_at_length(mp, sm0), m1 = point_at_length(mp, sm1);
+  const double d0 = (o0 - m0).norm(), d1 = (o1 - m1).norm();
+  if (d0 > params_.end_check_m || d1 > params_.end_check_m) return false;
+  // Score: mean distance of the overlapping observed samples to the map curve.
+  double sum = 0.0;
+  int n = 0;
+  double acc = 0.0;
+  for (int k = 0; k < o.sample_count; ++k) {
+    if (k > 0) acc += (obs[static_cast<std::size_t>(k)] - obs[static_cast<std::size_t>(k - 1)]).norm();
+    if (acc < so0 - 1e-9 || acc > so1 + 1e-9) continue;
+    sum += closest_on_polyline(mp, obs[static_cast<std::size_t>(k)]).distance_m;
+    ++n;
+  }
+  if (n == 0) return false;
+  a.slot = slot;
+  a.score_m = sum / n;
+  a.overlap_m = std::min(lo, lm);
+  a.points = 0;
+  return a.score_m <= params_.d_min_m;
+}
+
+void Localizer::associate() {
+  Workspace& w = *ws_;
+  const double dmin = params_.d_min_m;
+  const std::span<int> cand{w.candidates.data(), static_cast<std::size_t>(params_.max_candidates)};
+  for (int oi = 0; oi < w.obs_count; ++oi) {
+    Observation& o = w.obs[static_cast<std::size_t>(oi)];
+    o.assoc_count = 0;
+    if (!o.usable) continue;
+    const int nc = map_.query_points({o.samples.data(), static_cast<std::size_t>(o.sample_count)}, dmin, cand);
+    for (int ci = 0; ci < nc; ++ci) {
+      const int slot = cand[static_cast<std::size_t>(ci)];
+      const MapFeature& mf = map_.feature(slot);
+      if (!mf.alive) continue;
+      // Crude: control points closer than d_min (the paper) ...
+      bool crude = false;
+      const auto mcp = mf.curve.control_points();
+      for (int i = 0; i < o.ctrl_count && !crude; ++i)
+        for (const Vec2& q : mcp)
+          if ((o.ctrl[static_cast<std::size_t>(i)] - q).squaredNorm() < dmin * dmin) { crude = true; break; }
+      // ... or, for a long map feature seen in part, observed points within d_min of its curve.
+      if (!crude) {
+        const std::span<const Vec2> mp = map_.polyline(slot);
+        int near = 0;
+        const int stride = std::max(1, o.sample_count / 8);
+        for (int k = 0; k < o.sample_count && near < 3; k += stride)
+          if (closest_on_polyline(mp, o.samples[static_cast<std::size_t>(k)]).distance_m < dmin) ++near;
+        crude = near >= 2;
+      }
+      if (!crude) continue;
+      Association a;
+      if (!concordance(o, slot, a)) continue;
+      // Keep the best max_associations by score.
+      if (o.assoc_count < params_.max_associations) {
+        o.assoc[static_cast<std::size_t>(o.assoc_count++)] = a;
+      } else {
+        int worst = 0;
+        for (int k = 1; k < o.assoc_count; ++k)
+          if (o.assoc[static_cast<std::size_t>(k)].score_m > o.assoc[static_cast<std::size_t>(worst)].score_m) worst = k;
+        if (a.score_m < o.assoc[static_cast<std::size_t>(worst)].score_m) o.assoc[static_cast<std::size_t>(worst)] = a;
+      }
+    }
+  }
+}
+
+int Localizer::solve_pose(const Pose2& T_pred, Pose2& T_est, Eigen::Matrix3d& H_out, double& rms, int& degenerate) {
+  Workspace& w = *ws_;
+  const FeatureSet& fs = *current_fs_;
+  // Points of the associated observations, thinned evenly to the budget.
+  int total = 0;
+  for (int oi = 0; oi < w.obs_count; ++oi) {
+    const Observation& o = w.obs[static_cast<std::size_t>(oi)];
+    if (o.assoc_count == 0) continue;
+    const Feature& f = fs.items[static_cast<std::size_t>(o.feature)];
+    total += f.last_point - f.first_point + 1;
+  }
+  const double stride = std::max(1.0, static_cast<double>(total) / params_.max_points);
+  w.point_count = 0;
+  double next = 0.0;
+  int idx = 0;
+  for (int oi = 0; oi < w.obs_count; ++oi) {
+    const Observation& o = w.obs[static_cast<std::size_t>(oi)];
+    if (o.assoc_count == 0) continue;
+    const Feature& f = fs.items[static_cast<std::size_t>(o.feature)];
+    for (int k = f.first_point; k <= f.last_point; ++k, ++idx) {
+      if (idx < next) continue;
+      next += stride;
+      if (w.point_count >= params_.max_points) break;
+      Workspace::SolverPoint& sp = w.points[static_cast<std::size_t>(w.point_count++)];
+      sp.p_base = params_.T_base_laser.transform(fs.points[static_cast<std::size_t>(k)]);
+      sp.obs = oi;
+      sp.seg.fill(-1);
+      sp.assoc = -1;
+    }
+  }
+
+  T_est = T_pred;
+  double gate = params_.point_gate_m;
+  const double L = params_.rotation_scale_m;
+  Eigen::Matrix3d H = Eigen::Matrix3d::Zero();
+  int matched = 0;
+  rms = 0.0;
+  degenerate = 0;
+  for (int it = 0; it < params_.iterations; ++it) {
+    H.setZero();
+    Eigen::Vector3d g = Eigen::Vector3d::Zero();
+    double ss = 0.0, wsum = 0.0;
+    matched = 0;
+    const double c = std::cos(T_est.th_rad), s = std::sin(T_est.th_rad);
+    const Vec2 t(T_est.x_m, T_est.y_m);
+    for (int pi = 0; pi < w.point_count; ++pi) {
+      Workspace::SolverPoint& sp = w.points[static_cast<std::size_t>(pi)];
+      const Observation& o = w.obs[static_cast<std::size_t>(sp.obs)];
+      const Vec2 pm(t.x() + c * sp.p_base.x() - s * sp.p_base.y(), t.y() + s * sp.p_base.x() + c * sp.p_base.y());
+      FeatureClosest best;
+      best.distance_m = std::numeric_limits<double>::infinity();
+      int best_a = -1;
+      for (int ai = 0; ai < o.assoc_count; ++ai) {
+        const FeatureClosest cl = map_.closest(o.assoc[static_cast<std::size_t>(ai)].slot, pm, sp.seg[static_cast<std::size_t>(ai)]);
+        sp.seg[static_cast<std::size_t>(ai)] = cl.segment;
+        if (cl.distance_m < best.distance_m) {
+          best = cl;
+          best_a = ai;
+        }
+      }
+      sp.assoc = -1;
+      if (best_a < 0 || best.at_end != 0) continue;  // past the map curve's end: no information
+      const double r = best.normal.dot(pm - best.point);
+      const double ar = std::abs(r);
+      if (ar > gate) continue;
+      sp.assoc = best_a;
+      const double wgt = ar <= params_.huber_m ? 1.0 : params_.huber_m / ar;
+      const Eigen::Vector3d J(best.normal.x(), best.normal.y(), best.normal.dot(perp(pm - t)) / L);
+      H.noalias() += wgt * J * J.transpose();
+      g.noalias() += wgt * r * J;
+      ss += wgt * r * r;
+      wsum += wgt;
+      ++matched;
+    }
+    if (matched < 3) break;
+    rms = std::sqrt(ss / std::max(wsum, 1e-9));
+    // Solve in the directions the matches constrain; the others keep the prediction.
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(H);
+    const Eigen::Vector3d lam = es.eigenvalues();
+    const Eigen::Matrix3d V = es.eigenvectors();
+    Eigen::Vector3d dx = Eigen::Vector3d::Zero();
+    degenerate = 0;
+    for (int k = 0; k < 3; ++k) {
+      if (lam(k) < params_.degenerate_eig) {
+        ++degenerate;
+        continue;
+      }
+      dx -= V.col(k) * (V.col(k).dot(g) / lam(k));
+    }
+    T_est.x_m += dx(0);
+    T_est.y_m += dx(1);
+    T_est.th_rad = wrap_angle(T_est.th_rad + dx(2) / L);
+    gate = std::max(params_.point_gate_min_m, std::min(gate, 4.0 * rms + 0.02));
+    if (std::hypot(dx(0), dx(1)) < params_.converge_m && std::abs(dx(2) / L) < params_.converge_rad && it > 0) break;
+  }
+  H_out = H;
+  // Matched points per association, for the map update.
+  for (int oi = 0; oi < w.obs_count; ++oi)
+    for (int ai = 0; ai < w.obs[static_cast<std::size_t>(oi)].assoc_count; ++ai)
+      w.obs[static_cast<std::size_t>(oi)].assoc[static_cast<std::size_t>(ai)].points = 0;
+  for (int pi = 0; pi < w.point_count; ++pi) {
+    const Workspace::SolverPoint& sp = w.points[static_cast<std::size_t>(pi)];
+    if (sp.assoc >= 0) w.obs[static_cast<std::size_t>(sp.obs)].assoc[static_cast<std::size_t>(sp.assoc)].points++;
+  }
+  return matched;
+}
+
+LocalizationResult Localizer::run(const FeatureSet& fs, const Pose2& T_odom_base, const Pose2* known_pose) {
+  Workspace& w = *ws_;
+  current_fs_ = &fs;
+  ++scan_count_;
+  LocalizationResult r;
+  r.observed = fs.count;
+  w.touched_count = 0;
+
+  if (!initialized_ || known_pose != nullptr) {
+    // First scan: the pose is taken as exact (the paper); known poses: no correction.
+    if (known_pose) T_map_base_ = *known_pose;
+    prepare_observations(fs, T_map_base_, true);
+    if (initialized_) associate();
+    r.T_map_base = T_map_base_;
+    r.status = initialized_ ? LocStatus::kLocalized : LocStatus::kInitialized;
+    r.covariance = Eigen::Matrix3d::Identity() * 1e-6;
+    r.quality = 1.0;
+    for (int oi = 0; oi < w.obs_count; ++oi) r.matched += w.obs[static_cast<std::size_t>(oi)].assoc_count > 0;
+    P_ = r.covariance;
+    T_odom_last_ = T_odom_base;
+    initialized_ = true;
+    consecutive_fallbacks_ = 0;
+    quality_ = 1.0;
+    if (params_.update_map) {
+      update_map(fs, T_map_base_, r);
+      check_contradictions(fs, T_map_base_, r);
+    }
+    push_record(r, fs.stamp_ns, T_odom_base);
+    last_ = r;
+    return r;
+  }
+
+  Pose2 T_pred;
+  Eigen::Matrix3d P_pred;
+  predict(T_odom_base, T_pred, P_pred);
+  T_odom_last_ = T_odom_base;
+
+  prepare_observations(fs, T_pred, true);
+  associate();
+  Pose2 T_est = T_pred;
+  Eigen::Matrix3d H = Eigen::Matrix3d::Zero();
+  double rms = 0.0;
+  int degenerate = 3;
+  int matched_points = 0;
+  bool any_assoc = false;
+  for (int oi = 0; oi < w.obs_count; ++oi) any_assoc |= w.obs[static_cast<std::size_t>(oi)].assoc_count > 0;
+  if (any_assoc) matched_points = solve_pose(T_pred, T_est, H, rms, degenerate);
+
+  const Pose2 corr = between(T_pred, T_est);
+  const bool accepted = matched_points >= params_.min_matches && degenerate < 3 &&
+                        std::hypot(corr.x_m, corr.y_m) <= params_.max_correction_m &&
+                        std::abs(corr.th_rad) <= params_.max_correction_rad;
+  r.matched_points = matched_points;
+  r.residual_rms_m = rms;
+  r.degenerate_dims = degenerate;
+  if (accepted) {
+    T_map_base_ = T_est;
+    // Covariance: sigma^2 H^-1 in the constrained directions, the prediction's in the others.
+    const double L = params_.rotation_scale_m;
+    const double dof = std::max(1, matched_points - 3);
+    const double sigma2 = std::max(rms * rms * matched_points / dof, 1e-6);
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(H);
+    const Eigen::Matrix3d S = Eigen::Vector3d(1.0, 1.0, 1.0 / L).asDiagonal();
+    const Eigen::Matrix3d Sinv = Eigen::Vector3d(1.0, 1.0, L).asDiagonal();
+    const Eigen::Matrix3d P_pred_s = Sinv * P_pred * Sinv;  // in the scaled variables
+    Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
+    for (int k = 0; k < 3; ++k) {
+      const Eigen::Vector3d v = es.eigenvectors().col(k);
+      const double lam = es.eigenvalues()(k);
+      const double var = lam >= params_.degenerate_eig ? sigma2 / lam : v.dot(P_pred_s * v);
+      C += var * v * v.transpose();
+    }
+    P_ = S * C * S;
+    r.covariance = P_;
+    for (int oi = 0; oi < w.obs_count; ++oi) {
+      const Observation& o = w.obs[static_cast<std::size_t>(oi)];
+      bool m = false;
+      for (int ai = 0; ai < o.assoc_count; ++ai) m |= o.assoc[static_cast<std::size_t>(ai)].points > 0;
+      r.matched += m;
+    }
+    // Quality: share of the feature points explained, fit, and constrained directions.
+    int feature_points = 0;
+    for (int i = 0; i < fs.count; ++i)
+      feature_points += fs.items[static_cast<std::size_t>(i)].last_point - fs.items[static_cast<std::size_t>(i)].first_point + 1;
+    const double share = std::min(1.0, static_cast<double>(matched_points) /
+                                           std::max(1.0, std::min<double>(feature_points, params_.max_points)));
+    const double fit = 1.0 / (1.0 + (rms / params_.quality_sigma_m) * (rms / params_.quality_sigma_m));
+    const double dims = degenerate == 0 ? 1.0 : (degenerate == 1 ? 0.7 : 0.4);
+    r.quality = std::clamp(std::sqrt(share) * fit * dims, 0.0, 1.0);
+    consecutive_fallbacks_ = 0;
+    r.status = LocStatus::kLocalized;
+  } else {
+    T_map_base_ = T_pred;
+    P_ = P_pred;
+    r.covariance = P_;
+    ++consecutive_fallbacks_;
+    // One miss is common (a featureless view); several in a row mean the estimate drifts.
+    r.quality = std::clamp(quality_ * params_.fallback_quality_decay, 0.0, 1.0);
+    r.status = LocStatus::kPredictionOnly;
+  }
+  quality_ = r.quality;
+  r.consecutive_fallbacks = consecutive_fallbacks_;
+  r.T_map_base = T_map_base_;
+  if (params_.update_map) {
+    prepare_observations(fs, T_map_base_, false);  // associations kept, samples moved
+    update_map(fs, T_map_base_, r);
+    check_contradictions(fs, T_map_base_, r);
+  }
+  push_record(r, fs.stamp_ns, T_odom_base);
+  last_ = r;
+  return r;
+}
+
+void Localizer::remember_recent(int slot) {
+  Workspace& w = *ws_;
+  if (w.recent_count >= params_.recent_capacity) return;  // watch list full: not watched
+  w.recent[static_cast<std::size_t>(w.recent_count++)] = {slot, map_.feature(slot).id};
+}
+
+void Localizer::update_map(const FeatureSet& fs, const Pose2& T_map_base, LocalizationResult& r) {
+  Workspace& w = *ws_;
+  const bool refine = r.status != LocStatus::kPredictionOnly;
+  const Pose2 T_map_laser = T_map_base * params_.T_base_laser;
+  const std::span<int> cand{w.candidates.data(), w.candidates.size()};
+  auto touch_once = [&](int slot) {
+    if (w.touched_count < static_cast<int>(w.touched.size())) w.touched[static_cast<std::size_t>(w.touched_count++)] = slot;
+  };
+  for (int oi = 0; oi < w.obs_count; ++oi) {
+    Observation& o = w.obs[static_cast<std::size_t>(oi)];
+    if (!o.usable) continue;
+    const Feature& f = fs.items[static_cast<std::size_t>(o.feature)];
+    int np = 0;
+    for (int k = f.first_point; k <= f.last_point; ++k)
+      w.map_points[static_cast<std::size_t>(np++)] = T_map_laser.transform(fs.points[static_cast<std::size_t>(k)]);
+    const std::span<const Vec2> samples{o.samples.data(), static_cast<std::size_t>(o.sample_count)};
+
+    if (o.assoc_count > 0) {
+      if (!refine) continue;
+      // The primary association: most points matched, else the best score.
+      int best = 0;
+      for (int ai = 1; ai < o.assoc_count; ++ai) {
+        const Association& a = o.assoc[static_cast<std::size_t>(ai)];
+        const Association& b = o.assoc[static_cast<std::size_t>(best)];
+        if (a.points > b.points || (a.points == b.points && a.score_m < b.score_m)) best = ai;
+      }
+      const int slot = o.assoc[static_cast<std::size_t>(best)].slot;
+      const MapFeature& mf = map_.feature(slot);
+      if (!mf.alive) continue;
+      const double len_before = mf.length_m;
+      if (mf.kind == MapFeatureKind::kLine && f.kind == FeatureKind::kLine) {
+        const Vec2 dir = (mf.ends[1] - mf.ends[0]).normalized();
+        const Vec2 nrm(-dir.y(), dir.x());
+        int m = 0;
+        for (int k = 0; k < np; ++k) {
+          const Vec2& p = w.map_points[static_cast<std::size_t>(k)];
+          if (std::abs(nrm.dot(p - mf.ends[0])) < params_.map_inlier_m) w.inliers[static_cast<std::size_t>(m++)] = p;
+        }
+        if (m >= 2) map_.update_line(slot, {w.inliers.data(), static_cast<std::size_t>(m)}, scan_count_);
+        else map_.touch(slot, scan_count_);
+      } else if (mf.kind == MapFeatureKind::kCurve) {
+        const double gain = std::max(1.0 / (mf.observations + 1), params_.curve_gain_min);
+        map_.update_curve(slot, samples, gain, scan_count_);
+      } else {
+        map_.touch(slot, scan_count_);
+      }
+      if (map_.feature(slot).length_m > len_before + 0.05) r.extended++;
+      touch_once(slot);
+      for (int ai = 0; ai < o.assoc_count; ++ai)
+        if (ai != best && o.assoc[static_cast<std::size_t>(ai)].points > 0) {
+          const int s2 = o.assoc[static_cast<std::size_t>(ai)].slot;
+          if (map_.feature(s2).last_scan != scan_count_) map_.touch(s2, scan_count_);
+          touch_once(s2);
+        }
+      continue;
+    }
+
+    // Unmatched: a new feature, unless it lies on what the map already holds.
+    if (f.length_m < params_.min_new_feature_length_m || np < params_.min_new_feature_points) continue;
+    const int nc = map_.query_points(samples, params_.known_point_m, cand);
+    int known = 0;
+    for (int k = 0; k < o.sample_count; ++k) {
+      for (int ci = 0; ci < nc; ++ci) {
+        const FeatureClosest c = map_.closest(cand[static_cast<std::size_t>(ci)], o.samples[static_cast<std::size_t>(k)]);
+        if (c.distance_m < params_.known_point_m) { ++known; break; }
+      }
+    }
+    if (2 * known >= o.sample_count) continue;
+    int slot = -1;
+    MapStatus st = MapStatus::kOk;
+    if (f.kind == FeatureKind::kLine) {
+      // Points near the fitted line only (outliers the fit dropped stay out of the map).
+      const Vec2 a = samples.front(), b = samples.back();
+      const Vec2 dir = (b - a).normalized();
+      const Vec2 nrm(-dir.y(), dir.x());
+      const double tol = std::max(3.0 * f.residual_rms_m, 0.03);
+      int m = 0;
+      for (int k = 0; k < np; ++k) {
+        const Vec2& p = w.map_points[static_cast<std::size_t>(k)];
+        if (std::abs(nrm.dot(p - a)) < tol) w.inliers[static_cast<std::size_t>(m++)] = p;
+      }
+      slot = map_.add_line({w.inliers.data(), static_cast<std::size_t>(m)}, scan_count_, &st);
+    } else {
+      slot = map_.add_curve(samples, scan_count_, &st);
+    }
+    if (slot < 0) {
+      if (st == MapStatus::kFull) r.map_full = true;
+      continue;
+    }
+    r.added++;
+    touch_once(slot);
+    remember_recent(slot);
+  }
+  for (int i = 0; i < w.touched_count; ++i) {
+    const int slot = w.touched[static_cast<std::size_t>(i)];
+    if (map_.feature(slot).alive) merge_around(slot, r);
+  }
+}
+
+void Localizer::merge_around(int slot, LocalizationResult& r) {
+  Workspace& w = *ws_;
+  const std::span<int> cand{w.candidates.data(), w.candidates.size()};
+  const double pad = params_.merge_gap_m + params_.merge_offset_m;
+  const MapFeature& a0 = map_.feature(slot);
+  const int nc = map_.query_box(a0.bb_min - Vec2(pad, pad), a0.bb_max + Vec2(pad, pad), cand);
+  for (int ci = 0; ci < nc; ++ci) {
+    const int other = cand[static_cast<std::size_t>(ci)];
+    if (other == slot) continue;
+    const MapFeature& a = map_.feature(slot);
+    const MapFeature& b = map_.feature(other);
+    if (!a.alive || !b.alive) continue;
+    bool dup = false;
+    if (a.kind == MapFeatureKind::kLine && b.kind == MapFeatureKind::kLine) {
+      const Vec2 da = (a.ends[1] - a.ends[0]).normalized(), db = (b.ends[1] - b.ends[0]).normalized();
+      if (std::abs(da.x() * db.y() - da.y() * db.x()) > std::sin(params_.merge_angle_rad)) continue;
+      const Vec2 na(-da.y(), da.x()), nb(-db.y(), db.x());
+      const double off = std::max({std::abs(na.dot(b.ends[0] - a.ends[0])), std::abs(na.dot(b.ends[1] - a.ends[0])),
+                                   std::abs(nb.dot(a.ends[0] - b.ends[0])), std::abs(nb.dot(a.ends[1] - b.ends[0]))});
+      if (off > params_.merge_offset_m) continue;
+      const double la = a.length_m;
+      const double t0 = da.dot(b.ends[0] - a.ends[0]), t1 = da.dot(b.ends[1] - a.ends[0]);
+      const double gap = std::max(std::min(t0, t1) - la, -std::max(t0, t1));
+      dup = gap <= params_.merge_gap_m;
+    } else {
+      // Curves (or a curve and a line): the shorter lies along the longer for most of its length.
+      const int shorter = a.length_m <= b.length_m ? slot : other;
+      const int longer = shorter == slot ? other : slot;
+      const std::span<const Vec2> sp = map_.polyline(shorter);
+      const double ls = map_.feature(shorter).length_m;
+      int near = 0;
+      constexpr int kProbe = 10;
+      for (int k = 0; k < kProbe; ++k) {
+        const Vec2 p = point_at_length(sp, ls * (k + 0.5) / kProbe);
+        const FeatureClosest c = map_.closest(longer, p);
+        if (c.at_end == 0 && c.distance_m < 1.5 * params_.merge_offset_m) ++near;
+      }
+      dup = near >= 8;
+      if (dup) {
+        map_.merge(longer, shorter);
+        r.merged++;
+        if (shorter == slot) return;
+        continue;
+      }
+    }
+    if (!dup) continue;
+    const bool keep_a = a.observations >= b.observations;
+    const int keep = keep_a ? slot : other, drop = keep_a ? other : slot;
+    map_.merge(keep, drop);
+    r.merged++;
+    if (drop == slot) return;  // this feature is gone; the kept one is checked when next touched
+  }
+}
+
+void Localizer::check_contradictions(const FeatureSet& fs, const Pose2& T_map_base, LocalizationResult& r) {
+  Workspace& w = *ws_;
+  if (w.recent_count == 0 || fs.point_count < 2) return;
+  // Beam geometry: from the scan, or recovered from two points' bearings.
+  double a_min, a_step;
+  int beams;
+  if (w.have_geometry) {
+    a_min = w.geometry.angle_min_rad;
+    a_step = w.geometry.angle_step_rad;
+    beams = static_cast<int>(w.beam_count);
+  } else {
+    const int i0 = 0, i1 = fs.point_count - 1;
+    const int b0 = fs.point_beam[static_cast<std::size_t>(i0)], b1 = fs.point_beam[static_cast<std::size_t>(i1)];
+    if (b1 == b0) return;
+    const double p0 = std::atan2(fs.points[static_cast<std::size_t>(i0)].y(), fs.points[static_cast<std::size_t>(i0)].x());
+    const double p1 = std::atan2(fs.points[static_cast<std::size_t>(i1)].y(), fs.points[static_cast<std::size_t>(i1)].x());
+    a_step = wrap_angle(p1 - p0) / (b1 - b0);
+    a_min = p0 - b0 * a_step;
+    beams = b1 + 1;
+  }
+  if (a_step == 0.0 || beams <= 0) return;
+  beams = std::min(beams, static_cast<int>(kMaxBeams));
+  std::fill(w.beam_range.begin(), w.beam_range.begin() + beams, -1.0f);
+  for (int k = 0; k < fs.point_count; ++k) {
+    const int b = fs.point_beam[static_cast<std::size_t>(k)];
+    if (b >= 0 && b < beams) w.beam_range[static_cast<std::size_t>(b)] = fs.point_range_m[static_cast<std::size_t>(k)];
+  }
+  const Pose2 T_laser_map = (T_map_base * params_.T_base_laser).inverse();
+  int i = 0;
+  while (i < w.recent_count) {
+    const Workspace::Recent rec = w.recent[static_cast<std::size_t>(i)];
+    const MapFeature& mf = map_.feature(rec.slot);
+    const bool drop = !mf.alive || mf.id != rec.id || mf.observations > 1 ||
+                      scan_count_ - mf.first_scan > params_.recent_scans;
+    if (drop) {
+      w.recent[static_cast<std::size_t>(i)] = w.recent[static_cast<std::size_t>(--w.recent_count)];
+      continue;
+    }
+    if (mf.first_scan == scan_count_) { ++i; continue; }
+    const std::span<const Vec2> poly = map_.polyline(rec.slot);
+    int through = 0;
+    constexpr int kProbe = 5;
+    for (int k = 0; k < kProbe; ++k) {
+      const Vec2 q = T_laser_map.transform(point_at_length(poly, mf.length_m * (k + 0.5) / kProbe));
+      const double rho = q.norm();
+      const int b = static_cast<int>(std::lround((std::atan2(q.y(), q.x()) - a_min) / a_step));
+      if (b < 0 || b >= beams) continue;
+      const float rr = w.beam_range[static_cast<std::size_t>(b)];
+      if (rr >= 0.0f && rr > rho + params_.see_through_m) ++through;
+    }
+    if (through >= 3) {
+      map_.contradict(rec.slot);
+      if (map_.feature(rec.slot).contradictions >= params_.prune_contradictions) {
+        map_.remove(rec.slot);
+        r.pruned++;
+        w.recent[static_cast<std::size_t>(i)] = w.recent[static_cast<std::size_t>(--w.recent_count)];
+        continue;
+      }
+    }
+    ++i;
+  }
+}
+
+}  // namespace splam::core

@@ -1,0 +1,184 @@
+#pragma once
+// Localization against the feature map, and the map update (paper section 3, from "Once the
+// data from the sensor are segmented"). Per scan:
+//   1. features (FeatureExtractor), in the sensor frame;
+//   2. prediction: the odometry increment since the last scan applied to the last estimate, with
+//      a motion-noise model for the covariance;
+//   3. crude association (paper): an observed and a map feature are candidates when two of their
+//      control points are closer than d_min, or (a long map feature seen in part) when most of the
+//      observed curve lies within d_min of the map curve; candidates come from the map's grid;
+//   4. fine association: the concordance of Fig. 5 (ends a, d of the observed curve, closest points
+//      b, e on the map curve; where b or e is an end of the map curve, the closest point c, f of the
+//      observed curve to it; the overlaps brought to equal arc length, trimming the longer when
+//      they differ by more than l_max), then the end-to-end check of Fig. 6;
+//   5. pose correction: robust Gauss-Newton, point to curve, of the observed points of the
+//      associated features onto their map curves, seeded by the prediction; directions the
+//      matches leave unconstrained (the smallest eigenvalues of the normal matrix: a long straight
+//      corridor) keep the prediction; covariance from the normal equations; a quality in [0, 1];
+//   6. map update at the corrected pose: unmatched features added, matched ones refined and
+//      extended, overlapping duplicates merged, features seen once and seen through later pruned.
+// Everything is allocated at construction; process() does not allocate, lock, log or throw.
+#include <Eigen/Core>
+#include <array>
+#include <cstdint>
+#include <memory>
+#include <span>
+#include <vector>
+
+#include "core/features/feature.hpp"
+#include "core/features/feature_extractor.hpp"
+#include "core/geometry/pose2.hpp"
+#include "core/map/feature_map.hpp"
+#include "core/scan/laser_scan.hpp"
+
+namespace splam::core {
+
+struct LocalizerParams {
+  Pose2 T_base_laser{};            // laser mounting on the base
+
+  // Association (paper).
+  double d_min_m = 0.5;            // crude: control points (or observed points) this close
+  double l_max_m = 0.3;            // fine: overlaps differing by more are trimmed to equal length
+  double end_check_m = 0.45;       // fine: end-to-end distance check (Fig. 6)
+  double min_overlap_m = 0.15;     // an association must share at least this much curve
+  int max_candidates = 64;         // map features examined per observed feature
+  int max_associations = 4;        // accepted map features per observed feature
+
+  // Pose correction.
+  int iterations = 12;
+  double point_gate_m = 0.35;      // residual beyond which a point is dropped (first iteration)
+  double point_gate_min_m = 0.12;  // the gate shrinks to max(this, 4 sigma)
+  double huber_m = 0.03;           // robust kernel (Huber) threshold on point residuals
+  int max_points = 500;            // points used per scan (evenly thinned beyond)
+  int min_matches = 25;            // matched points below this: prediction only
+  double degenerate_eig = 15.0;    // normal-matrix eigenvalue (in effective points) below which a
+                                   // direction is unconstrained and keeps the prediction
+  double rotation_scale_m = 2.0;   // lever arm that makes a rotation comparable to a translation
+  double max_correction_m = 0.6;   // corrections beyond these are refused (wrong association)
+  double max_correction_rad = 0.25;
+  double converge_m = 1e-4, converge_rad = 1e-5;
+
+  // Motion noise (standard deviations, per metre travelled / per radian turned).
+  double noise_trans_per_m = 0.03;
+  double noise_rot_per_m = 0.02;      // ~1.1 deg per metre
+  double noise_rot_per_rad = 0.05;
+  double noise_trans_floor_m = 0.002;  // per scan, even standing still
+  double noise_rot_floor_rad = 0.001;
+
+  // Quality.
+  double quality_sigma_m = 0.03;     // residual RMS at which quality halves
+  double fallback_quality_decay = 0.7;  // each consecutive prediction-only scan multiplies by this
+
+  // Map update.
+  double min_new_feature_length_m = 0.25;
+  int min_new_feature_points = 6;
+  double known_point_m = 0.08;       // an unmatched feature mostly this close to the map is not new
+  double map_inlier_m = 0.06;        // points within this of a map line refine it
+  double curve_gain_min = 0.05;      // weighted averaging of curves: gain 1/(obs+1) clamped
+  double merge_angle_rad = 0.035;    // lines this parallel ...
+  double merge_offset_m = 0.05;      // ... and this close ...
+  double merge_gap_m = 0.15;         // ... with a gap at most this are one line
+  double see_through_m = 0.25;       // a beam this much longer than a feature saw through it
+  int prune_contradictions = 2;      // seen-once features seen through this often are pruned
+  int recent_capacity = 512;         // seen-once features watched for contradictions
+  std::uint64_t recent_scans = 50;   // ... for this many scans
+  bool update_map = true;            // false: localize only (a fixed map)
+};
+
+enum class LocStatus : std::uint8_t {
+  kInitialized,     // first scan after reset(): the pose is the given one, the map starts here
+  kLocalized,       // corrected against the map
+  kPredictionOnly,  // too few matches (or a refused correction): odometry prediction kept
+};
+const char* loc_status_name(LocStatus s);
+
+struct LocalizationResult {
+  Pose2 T_map_base{};
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Identity();  // x, y, th
+  double quality = 0.0;      // [0, 1]
+  int observed = 0;          // features extracted
+  int matched = 0;           // observed features associated to the map
+  int matched_points = 0;    // points in the final pose correction
+  double residual_rms_m = 0.0;
+  int degenerate_dims = 0;   // directions left to the prediction
+  int consecutive_fallbacks = 0;
+  LocStatus status = LocStatus::kInitialized;
+  bool map_full = false;     // a new feature was refused this scan
+  int added = 0, extended = 0, merged = 0, pruned = 0;
+};
+
+/// Per-scan summary kept for a later global matcher / pose graph (off the hot path: a ring the
+/// caller may read after process()).
+struct ScanRecord {
+  std::int64_t stamp_ns = 0;
+  std::uint64_t scan = 0;
+  Pose2 T_map_base{};
+  Pose2 T_odom_base{};
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Identity();
+  float quality = 0.0f;
+  LocStatus status = LocStatus::kInitialized;
+};
+
+class Localizer {
+ public:
+  Localizer(const FeatureParams& feature_params, const LocalizerParams& params, const MapParams& map_params);
+  ~Localizer();
+  Localizer(const Localizer&) = delete;
+  Localizer& operator=(const Localizer&) = delete;
+
+  /// Clears the map; the next scan is taken at this pose, exactly (the paper).
+  void reset(const Pose2& T_map_base_initial);
+
+  /// [rt] One scan with the odometry pose at the scan's time.
+  LocalizationResult process(const LaserScan& scan, const Pose2& T_odom_base);
+  /// [rt] Mapping from given poses (logs with corrected poses and no odometry): no correction.
+  LocalizationResult process_known_pose(const LaserScan& scan, const Pose2& T_map_base);
+  /// [rt] As process(), on features already extracted from `scan` (tests, shared extraction).
+  LocalizationResult process_features(const FeatureSet& features, const Pose2& T_odom_base);
+
+  const FeatureMap& map() const { return map_; }
+  FeatureMap& mutable_map() { return map_; }
+  const LocalizerParams& params() const { return params_; }
+  const FeatureSet& last_features() const { return *features_; }
+  const LocalizationResult& last_result() const { return last_; }
+  Pose2 pose() const { return T_map_base_; }
+  std::uint64_t scans() const { return scan_count_; }
+  /// The last scans' records, oldest first (capacity 1024).
+  int record_count() const;
+  const ScanRecord& record(int i) const;
+
+ private:
+  struct Association;
+  struct Observation;
+  struct Workspace;
+
+  LocalizationResult run(const FeatureSet& fs, const Pose2& T_odom_base, const Pose2* known_pose);
+  void predict(const Pose2& T_odom_base, Pose2& T_pred, Eigen::Matrix3d& P_pred) const;
+  void prepare_observations(const FeatureSet& fs, const Pose2& T_map_base, bool reset_assoc);
+  void associate();
+  bool concordance(Observation& o, int slot, Association& a);
+  int solve_pose(const Pose2& T_pred, Pose2& T_est, Eigen::Matrix3d& H_out, double& rms, int& degenerate);
+  void update_map(const FeatureSet& fs, const Pose2& T_map_base, LocalizationResult& r);
+  void check_contradictions(const FeatureSet& fs, const Pose2& T_map_base, LocalizationResult& r);
+  void merge_around(int slot, LocalizationResult& r);
+  void remember_recent(int slot);
+  void push_record(const LocalizationResult& r, std::int64_t stamp_ns, const Pose2& T_odom_base);
+
+  LocalizerParams params_;
+  FeatureExtractor extractor_;
+  FeatureMap map_;
+  std::unique_ptr<FeatureSet> features_;
+  std::unique_ptr<Workspace> ws_;
+  const FeatureSet* current_fs_ = nullptr;
+
+  Pose2 T_map_base_{};
+  Pose2 T_odom_last_{};
+  Eigen::Matrix3d P_ = Eigen::Matrix3d::Zero();
+  bool initialized_ = false;
+  int consecutive_fallbacks_ = 0;
+  double quality_ = 1.0;
+  std::uint64_t scan_count_ = 0;
+  LocalizationResult last_{};
+};
+
+}  // namespace splam::core
