@@ -267,33 +267,38 @@ BSpline2::Closest BSpline2::closest_point(const Vec2& p) const {
     const Vec2 c = ctrl_[0] + t * ab;
     return {u, c, (c - p).norm()};
   }
-  // Coarse sampling: the best sample and its neighbours bracket the global minimum unless two
-  // parts of the curve are closer together than the sampling step (not the case for walls).
-  double best_u = u_min(), best_d2 = (eval(best_u) - p).squaredNorm();
-  double prev_u = best_u, bracket_lo = best_u, bracket_hi = best_u;
-  bool take_next = true;
+  // Coarse sampling, then a bracketed Newton refinement from each of the best few local minima
+  // of the samples (a far point can have two basins of nearly equal depth).
+  constexpr int kMaxSamples = kMaxControlPoints * kClosestSamplesPerSpan + 1;
+  std::array<double, kMaxSamples> su, sd2;
+  int ns = 0;
+  su[ns] = u_min();
+  sd2[ns++] = (eval(u_min()) - p).squaredNorm();
   for (int s = degree_; s < n_; ++s) {
     const double a = knots_[s], b = knots_[s + 1];
     if (!(b > a)) continue;
     for (int k = 1; k <= kClosestSamplesPerSpan; ++k) {
-      const double u = a + (b - a) * k / kClosestSamplesPerSpan;
-      if (take_next) {
-        bracket_hi = u;
-        take_next = false;
-      }
-      const double d2 = (eval(u) - p).squaredNorm();
-      if (d2 < best_d2) {
-        best_d2 = d2;
-        best_u = u;
-        bracket_lo = prev_u;
-        bracket_hi = u;
-        take_next = true;
-      }
-      prev_u = u;
+      su[ns] = a + (b - a) * k / kClosestSamplesPerSpan;
+      sd2[ns] = (eval(su[ns]) - p).squaredNorm();
+      ++ns;
+    }
+  }
+  constexpr int kRefine = 3;
+  int cand[kRefine];
+  int nc = 0;
+  for (int i = 0; i < ns; ++i) {
+    const bool local_min = (i == 0 || sd2[i] <= sd2[i - 1]) && (i == ns - 1 || sd2[i] <= sd2[i + 1]);
+    if (!local_min) continue;
+    if (nc < kRefine) {
+      cand[nc++] = i;
+    } else {
+      int worst = 0;
+      for (int c = 1; c < kRefine; ++c) worst = sd2[cand[c]] > sd2[cand[worst]] ? c : worst;
+      if (sd2[i] < sd2[cand[worst]]) cand[worst] = i;
     }
   }
   // f(u) = C'(u).(C(u) - p) is the derivative of half the squared distance: the minimum is
-  // where f changes sign from - to +, on the side of best_u that f points to.
+  // where f changes sign from - to +, on the side of the sample that f points to.
   auto f_of = [&](double u, double* fp) {
     const int s = find_span(u);
     const Vec2 r = eval(u) - p;
@@ -301,37 +306,33 @@ BSpline2::Closest BSpline2::closest_point(const Vec2& p) const {
     if (fp) *fp = (degree_ >= 2 ? derivative_in_span(s, u, 2).dot(r) : 0.0) + d1.squaredNorm();
     return d1.dot(r);
   };
-  Closest out{best_u, eval(best_u), std::sqrt(best_d2)};
-  const double f_best = f_of(best_u, nullptr);
-  double a = best_u, b = best_u;
-  if (f_best > 0.0 && bracket_lo < best_u) a = bracket_lo;
-  if (f_best < 0.0 && bracket_hi > best_u) b = bracket_hi;
-  if (b > a) {
+  Closest out{su[0], eval(su[0]), std::sqrt(sd2[0])};
+  for (int c = 0; c < nc; ++c) {
+    const int i = cand[c];
+    const double best_u = su[i];
+    if (sd2[i] < out.distance_m * out.distance_m) out = {best_u, eval(best_u), std::sqrt(sd2[i])};
+    const double f_best = f_of(best_u, nullptr);
+    double a = best_u, b = best_u;
+    if (f_best > 0.0 && i > 0) a = su[i - 1];
+    if (f_best < 0.0 && i + 1 < ns) b = su[i + 1];
+    if (!(b > a)) continue;  // the minimum is at a clamped end: the sample itself
     const double fa = f_of(a, nullptr), fb = f_of(b, nullptr);
-    if (fa < 0.0 && fb > 0.0) {
-      double u = best_u;
-      for (int it = 0; it < kNewtonMaxIterations; ++it) {
-        double fp = 0.0;
-        const double f = f_of(u, &fp);
-        if (f == 0.0) break;
-        if (f < 0.0) a = u; else b = u;
-        double next = fp > 0.0 ? u - f / fp : 0.5 * (a + b);
-        if (!(next > a && next < b)) next = 0.5 * (a + b);
-        const double du = std::abs(next - u);
-        u = next;
-        if (du * derivative(u, 1).norm() < 1e-12 || b - a < 1e-15) break;
-      }
-      const Vec2 c = eval(u);
-      const double d = (c - p).norm();
-      if (d < out.distance_m) out = {u, c, d};
-    } else {
-      // No sign change: the minimum is at the clamped end of the bracket.
-      for (double u : {a, b}) {
-        const Vec2 c = eval(u);
-        const double d = (c - p).norm();
-        if (d < out.distance_m) out = {u, c, d};
-      }
+    if (!(fa < 0.0 && fb > 0.0)) continue;
+    double u = best_u;
+    for (int it = 0; it < kNewtonMaxIterations; ++it) {
+      double fp = 0.0;
+      const double f = f_of(u, &fp);
+      if (f == 0.0) break;
+      if (f < 0.0) a = u; else b = u;
+      double next = fp > 0.0 ? u - f / fp : 0.5 * (a + b);
+      if (!(next > a && next < b)) next = 0.5 * (a + b);
+      const double du = std::abs(next - u);
+      u = next;
+      if (du * derivative(u, 1).norm() < 1e-12 || b - a < 1e-15) break;
     }
+    const Vec2 cpt = eval(u);
+    const double d = (cpt - p).norm();
+    if (d < out.distance_m) out = {u, cpt, d};
   }
   return out;
 }

@@ -114,7 +114,7 @@ double run_bending_rad(std::span<const Vec2> points, const BSplineFitParams& par
 BSplineFitResult fit_bspline_fixed(std::span<const Vec2> points, int degree, int control_count,
                                    int parameter_corrections, bool init_params,
                                    BSplineFitWorkspace& ws, BSpline2& out,
-                                   std::span<const double> weights) {
+                                   std::span<const double> weights, bool knots_uniform) {
   BSplineFitResult res;
   const int m = static_cast<int>(points.size());
   const int p = degree, n = control_count;
@@ -133,7 +133,8 @@ BSplineFitResult fit_bspline_fixed(std::span<const Vec2> points, int degree, int
   for (int j = 1; j < n - p; ++j) {
     const int i = static_cast<int>(j * d);
     const double alpha = j * d - i;
-    double k = (1.0 - alpha) * u[std::max(0, i - 1)] + alpha * u[std::min(i, m - 1)];
+    double k = knots_uniform ? static_cast<double>(j) / (n - p)
+                             : (1.0 - alpha) * u[std::max(0, i - 1)] + alpha * u[std::min(i, m - 1)];
     k = std::clamp(k, knots[p + j - 1] + 1e-9, 1.0 - 1e-9 * (n - p - j));
     knots[p + j] = k;
   }
@@ -263,7 +264,7 @@ bool BSpline2::extend(std::span<const Vec2> new_points, bool at_end, const BSpli
   const BSplineFitResult r =
       fit_bspline_fixed(std::span<const Vec2>(ws.points.data(), m), degree_, n,
                         params.parameter_corrections, true, ws, grown,
-                        std::span<const double>(ws.weight.data(), m));
+                        std::span<const double>(ws.weight.data(), m), true);
   if (!r.ok) return false;
   *this = grown;
   return true;

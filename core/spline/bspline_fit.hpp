@@ -26,7 +26,8 @@ struct BSplineFitParams {
   /// (a spline of a straight run must be straight). 0 disables.
   double straight_rms_m = 0.0;
   /// Control points are added (up to the caps) while the fit's RMS is above this. 0 disables.
-  double target_rms_m = 0.0;
+  /// The default suits exact data; the feature extractor sets it from the range noise.
+  double target_rms_m = 1e-4;
   /// Passes of parameter correction after the first solve.
   int parameter_corrections = 2;
   /// Chords used to measure the bending of the run are at least this long (noise immunity).
@@ -68,10 +69,12 @@ BSplineFitResult fit_bspline(std::span<const Vec2> points, const BSplineFitParam
                              std::span<const double> weights = {});
 
 /// [rt] The fit with a given degree and control-point count; ws.u must hold the points'
-/// parameters in [0, 1] (increasing) unless init_params is true (chord length then).
+/// parameters in [0, 1] (increasing) unless init_params is true (chord length then). Interior
+/// knots average the parameters (every span gets points), or with knots_uniform are evenly
+/// spaced in the parameter (for unevenly dense points, as when extending).
 BSplineFitResult fit_bspline_fixed(std::span<const Vec2> points, int degree, int control_count,
                                    int parameter_corrections, bool init_params,
                                    BSplineFitWorkspace& ws, BSpline2& out,
-                                   std::span<const double> weights = {});
+                                   std::span<const double> weights = {}, bool knots_uniform = false);
 
 }  // namespace splam::core
