@@ -1,0 +1,33 @@
+#pragma once
+// The daemon's configuration: one member per TOML section, each a plain struct of the layer it
+// configures, each read by read_section() in its own file section_<name>.cpp.
+//
+// To add a section: an include and a member here, its read_section() declaration here, one
+// read_into() line in config.cpp. Keep each list alphabetical (fewer merge conflicts).
+#include <filesystem>
+#include <string>
+#include <string_view>
+
+#include "drivers/serial/serial_config.hpp"
+#include "firmware_host/config/toml_reader.hpp"
+#include "rt/log_config.hpp"
+#include "rt/rt_config.hpp"
+
+namespace splam::host {
+
+struct SplamConfig {
+  rt::LogConfig log;              // [log]
+  rt::RtConfig rt;                // [rt]
+  drivers::SerialConfig serial;   // [serial]
+};
+
+void read_section(TableReader& t, rt::LogConfig& out);          // section_log.cpp
+void read_section(TableReader& t, rt::RtConfig& out);           // section_rt.cpp
+void read_section(TableReader& t, drivers::SerialConfig& out);  // section_serial.cpp
+
+/// Loads and validates a config file; throws ConfigError naming file, line and key.
+SplamConfig load_config(const std::filesystem::path& file);
+/// The same from a string; `name` stands for the file name in messages (tests).
+SplamConfig load_config_string(std::string_view toml, std::string name);
+
+}  // namespace splam::host
