@@ -1,0 +1,230 @@
+// splam-offline as a library call (run_offline) and as an executable, on a synthetic log and on
+// the real logs. The issue's accuracy limits on ACES and FR079 are in test_offline_limits.cpp.
+#include <catch2/catch.hpp>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <numbers>
+#include <sstream>
+
+#include "firmware_host/eval/offline.hpp"
+#include "firmware_host/io/carmen_log.hpp"
+#include "rt/alloc_counter.hpp"
+#include "tests/support/shared_data.hpp"
+
+namespace fs = std::filesystem;
+using namespace splam::host;
+using splam::core::Pose2;
+
+namespace {
+
+fs::path temp_dir(const std::string& name) {
+  const fs::path dir = fs::temp_directory_path() / ("splam_test_offline_" + std::to_string(::getpid())) / name;
+  fs::create_directories(dir);
+  return dir;
+}
+
+/// Range from p along angle a to the inside walls of the box [-hx, hx] x [-hy, hy].
+double box_range(double px, double py, double a, double hx, double hy) {
+  const double c = std::cos(a), s = std::sin(a);
+  double t = 1e9;
+  if (c > 1e-12) t = std::min(t, (hx - px) / c);
+  if (c < -1e-12) t = std::min(t, (-hx - px) / c);
+  if (s > 1e-12) t = std::min(t, (hy - py) / s);
+  if (s < -1e-12) t = std::min(t, (-hy - py) / s);
+  return t;
+}
+
+/// A log of a robot driving along a 12 x 8 m box room: 181-beam FLASER lines, odometry with a
+/// heading drift, ODOM lines in between; `neff` adds GMapping-style NEFF lines.
+std::string synthetic_log(int scans, bool neff) {
+  std::ostringstream o;
+  o << "# synthetic test log\n";
+  char buf[64];
+  for (int k = 0; k < scans; ++k) {
+    const double t = 100.0 + 0.2 * k;
+    const double x = -4.0 + 0.04 * k, y = 0.3 * std::sin(0.05 * k), th = 0.1 * std::sin(0.03 * k);
+    const double ox = x, oy = y + 0.001 * k, oth = th + 0.0005 * k;  // drifting odometry
+    std::snprintf(buf, sizeof buf, "%.6f", t - 0.1);
+    o << "ODOM " << ox << " " << oy << " " << oth << " 0.2 0 0 " << buf << " test " << buf << "\n";
+    if (neff) o << "NEFF 30.0 " << buf << " test " << buf << "\n";
+    o << "FLASER 181";
+    for (int i = 0; i < 181; ++i) {
+      const double a = th - std::numbers::pi / 2 + i * std::numbers::pi / 180.0;
+      std::snprintf(buf, sizeof buf, " %.3f", box_range(x, y, a, 6.0, 4.0));
+      o << buf;
+    }
+    std::snprintf(buf, sizeof buf, "%.6f", t);
+    char poses[200];
+    if (neff)
+      std::snprintf(poses, sizeof poses, " %.6f %.6f %.6f %.6f %.6f %.6f ", x, y, th, x, y, th);
+    else
+      std::snprintf(poses, sizeof poses, " %.6f %.6f %.6f %.6f %.6f %.6f ", ox, oy, oth, ox, oy, oth);
+    o << poses << buf << " test " << buf << "\n";
+  }
+  return o.str();
+}
+
+std::string slurp(const fs::path& p) {
+  std::ifstream f(p, std::ios::binary);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+}  // namespace
+
+TEST_CASE("offline run over a synthetic log writes every run output", "[host][offline]") {
+  const fs::path dir = temp_dir("synthetic");
+  const fs::path log = dir / "room.clf";
+  {
+    std::ofstream f(log);
+    f << synthetic_log(150, false);
+  }
+  eval::OfflineOptions opt;
+  opt.log = log;
+  opt.out_dir = dir / "out";
+  eval::OfflineResult res;
+  REQUIRE(eval::run_offline(opt, res));
+  CHECK_FALSE(res.known_poses);
+  CHECK(res.summary.scans == 150);
+  CHECK(res.estimate.size() == 150);
+  CHECK(res.issues == 0);
+  for (const char* f : {"corrected.clf", "trajectory.csv", "map.json", "map.svg", "map.pgm", "map.yaml",
+                        "summary.json", "events.log"})
+    CHECK(fs::exists(opt.out_dir / f));
+  const auto summary = nlohmann::json::parse(slurp(opt.out_dir / "summary.json"));
+  CHECK(summary["mode"] == "offline");
+  CHECK(summary["scans"] == 150);
+  CHECK(summary["duration_s"].get<double>() == Approx(0.2 * 149));
+  CHECK(summary["distance_m"].get<double>() > 5.0);
+  if (splam::rt::alloc_hook_installed()) CHECK(summary["allocations_after_init"] == 0);
+  const auto map = nlohmann::json::parse(slurp(opt.out_dir / "map.json"));
+  CHECK(map["format"] == "splam-map/1");
+
+  // trajectory.csv: a header and one row per scan, stamps as written in the log.
+  std::ifstream csv(opt.out_dir / "trajectory.csv");
+  std::string line;
+  int rows = -1;
+  std::string second;
+  while (std::getline(csv, line)) {
+    if (rows == 0) second = line;
+    ++rows;
+  }
+  CHECK(rows == 150);
+  CHECK(second.rfind("100.000000,", 0) == 0);
+
+  // corrected.clf: the same log except the FLASER poses, which are the estimates.
+  io::CarmenReader in, out;
+  REQUIRE(in.open(log));
+  REQUIRE(out.open(opt.out_dir / "corrected.clf"));
+  io::CarmenRecord a, b;
+  std::size_t k = 0;
+  while (in.next(a)) {
+    REQUIRE(out.next(b));
+    REQUIRE(a.kind == b.kind);
+    CHECK(a.ipc_timestamp.view() == b.ipc_timestamp.view());
+    if (a.kind != io::CarmenKind::kFlaser) {
+      CHECK(a.odom.x_m == b.odom.x_m);
+      continue;
+    }
+    CHECK(a.scan.beam_count == b.scan.beam_count);
+    CHECK(a.scan.range_m[90] == b.scan.range_m[90]);
+    CHECK(b.pose.x_m == Approx(res.estimate[k].pose.x_m).margin(1e-6));
+    CHECK(b.odom.th_rad == Approx(res.estimate[k].pose.th_rad).margin(1e-6));
+    ++k;
+  }
+  CHECK(k == 150);
+  CHECK_FALSE(out.next(b));
+}
+
+TEST_CASE("offline run maps GMapping-corrected logs from their given poses", "[host][offline]") {
+  const fs::path dir = temp_dir("known");
+  const fs::path log = dir / "room.log";
+  {
+    std::ofstream f(log);
+    f << synthetic_log(60, true);
+  }
+  CHECK(eval::looks_gmapping_corrected(log));
+  eval::OfflineOptions opt;
+  opt.log = log;
+  opt.out_dir = dir / "out";
+  eval::OfflineResult res;
+  REQUIRE(eval::run_offline(opt, res));
+  CHECK(res.known_poses);
+  REQUIRE(res.estimate.size() == 60);
+  // The estimate is the given pose (true pose here).
+  for (std::size_t k = 0; k < res.estimate.size(); k += 10) {
+    CHECK(res.estimate[k].pose.x_m == Approx(-4.0 + 0.04 * static_cast<double>(k)).margin(1e-6));
+  }
+  const std::string events = slurp(opt.out_dir / "events.log");
+  CHECK(events.find("given poses") != std::string::npos);
+  const auto summary = nlohmann::json::parse(slurp(opt.out_dir / "summary.json"));
+  CHECK(summary["known_poses"] == true);
+}
+
+TEST_CASE("offline run reports a missing log clearly", "[host][offline]") {
+  eval::OfflineOptions opt;
+  opt.log = "/nonexistent/x.clf.gz";
+  eval::OfflineResult res;
+  CHECK_FALSE(eval::run_offline(opt, res));
+  CHECK(res.error.find("/nonexistent/x.clf.gz") != std::string::npos);
+}
+
+TEST_CASE("splam-offline over ACES: 100x real time, no allocation per scan, corrected log intact",
+          "[host][offline][data]") {
+  const fs::path log = splam::test::shared_file_or_skip("carmen/aces.clf.gz");
+  const fs::path dir = temp_dir("aces");
+  eval::OfflineOptions opt;
+  opt.log = log;
+  opt.out_dir = dir;
+  eval::OfflineResult res;
+  REQUIRE(eval::run_offline(opt, res));
+  CHECK(res.summary.scans == 7374);
+  CHECK(res.issues == 0);
+  CHECK_FALSE(res.known_poses);
+  if (splam::rt::alloc_hook_installed()) CHECK(res.summary.allocations_after_init == 0);
+#ifndef SPLAM_SANITIZED
+  INFO("real-time factor " << res.realtime_factor);
+  CHECK(res.realtime_factor >= 100.0);
+#endif
+  // corrected.clf has every FLASER line, the same ranges and stamps.
+  io::CarmenReader in, out;
+  REQUIRE(in.open(log));
+  REQUIRE(out.open(dir / "corrected.clf"));
+  io::CarmenRecord a, b;
+  std::size_t mismatches = 0, lines = 0;
+  while (in.next(a)) {
+    if (!out.next(b)) {
+      ++mismatches;
+      break;
+    }
+    ++lines;
+    if (a.kind != b.kind || a.line_length == 0 || a.ipc_timestamp.ns != b.ipc_timestamp.ns) ++mismatches;
+    if (a.kind == io::CarmenKind::kFlaser &&
+        (a.scan.beam_count != b.scan.beam_count || a.scan.range_m[7] != b.scan.range_m[7]))
+      ++mismatches;
+  }
+  CHECK(lines == 7374 + 7375);
+  CHECK(mismatches == 0);
+  CHECK(out.issue_count() == 0);
+}
+
+TEST_CASE("splam-offline executable runs and says so for a GMapping-corrected log", "[host][offline][data]") {
+  const fs::path log = splam::test::shared_file_or_skip("carmen/gmapping-corrected/fhw-corrected.log.gz");
+  const fs::path exe = splam::test::binary_dir() / "bin" / "splam-offline";
+  REQUIRE(fs::exists(exe));
+  const fs::path dir = temp_dir("fhw");
+  const std::string cmd = exe.string() + " --carmen " + log.string() + " --out " + dir.string() + " 2>&1";
+  FILE* pipe = ::popen(cmd.c_str(), "r");
+  REQUIRE(pipe != nullptr);
+  std::string out;
+  char buf[512];
+  while (std::fgets(buf, sizeof buf, pipe) != nullptr) out += buf;
+  CHECK(::pclose(pipe) == 0);
+  CHECK(out.find("mapping from the log's given poses") != std::string::npos);
+  CHECK(out.find("scans 488") != std::string::npos);
+  CHECK(fs::exists(dir / "map.svg"));
+}

@@ -1,0 +1,47 @@
+// The accuracy limits on real data: splam-offline over ACES and FR079 scored with the
+// relation metric on the local relations (|t2 - t1| <= 10 s). One parameter set (the defaults) for
+// every log. Hidden ("[.limits]": not registered with ctest) until the localizer meets them; run
+// them with `build/tests/test_host_offline "[limits]" -s`. The lead decides when they go live.
+#include <catch2/catch.hpp>
+#include <filesystem>
+
+#include "firmware_host/eval/offline.hpp"
+#include "firmware_host/eval/relations.hpp"
+#include "tests/support/shared_data.hpp"
+
+namespace fs = std::filesystem;
+using namespace splam::host;
+
+namespace {
+
+eval::RelationsResult run_and_score(const std::string& log, const std::string& relations) {
+  const fs::path log_path = splam::test::shared_file_or_skip(log);
+  const fs::path rel_path = splam::test::shared_file_or_skip(relations);
+  eval::OfflineOptions opt;
+  opt.log = log_path;
+  opt.out_dir = fs::temp_directory_path() / ("splam_limits_" + std::to_string(::getpid())) / log_path.stem();
+  eval::OfflineResult res;
+  REQUIRE(eval::run_offline(opt, res));
+  std::vector<eval::Relation> rel;
+  std::string error;
+  REQUIRE(eval::load_relations(rel_path, rel, error));
+  const auto r = eval::evaluate_relations(res.estimate, rel);
+  WARN(log << ": " << eval::format_relations(r) << "prediction-only scans " << res.prediction_only << " of "
+           << res.summary.scans << ", features " << res.summary.features);
+  CHECK(r.skipped == 0);
+  return r;
+}
+
+}  // namespace
+
+TEST_CASE("ACES local relations within 0.035 m and 0.33 deg", "[host][offline][data][.limits]") {
+  const auto r = run_and_score("carmen/aces.clf.gz", "carmen/relations/aces.relations");
+  CHECK(r.local.trans_mean_m <= 0.035);
+  CHECK(r.local.rot_mean_deg <= 0.33);
+}
+
+TEST_CASE("FR079 local relations within 0.030 m and 0.38 deg", "[host][offline][data][.limits]") {
+  const auto r = run_and_score("carmen/fr079.clf.gz", "carmen/relations/fr079.relations");
+  CHECK(r.local.trans_mean_m <= 0.030);
+  CHECK(r.local.rot_mean_deg <= 0.38);
+}
