@@ -1,0 +1,486 @@
+#include "drivers/arcos/arcos_client.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+
+namespace splam::drivers::arcos {
+
+namespace {
+constexpr TimeNs kMs = 1'000'000;
+constexpr double kDegToRad = std::numbers::pi / 180.0;
+}  // namespace
+
+bool factors_for_subclass(std::string_view subclass, ConvFactors& out) {
+  ConvFactors f;
+  if (subclass == "p3dx") {
+    f.dist_conv_mm = 0.485;
+  } else if (subclass == "p3dx-sh") {
+    f.dist_conv_mm = 1.0;
+  } else {
+    return false;
+  }
+  out = f;
+  return true;
+}
+
+const char* to_string(ClientState s) {
+  switch (s) {
+    case ClientState::kUnconfigured: return "unconfigured";
+    case ClientState::kInactive: return "inactive";
+    case ClientState::kConnecting: return "connecting";
+    case ClientState::kActive: return "active";
+    case ClientState::kLinkLost: return "link-lost";
+  }
+  return "?";
+}
+
+const char* to_string(ArcosStatus s) {
+  switch (s) {
+    case ArcosStatus::kOk: return "ok";
+    case ArcosStatus::kBadState: return "bad state";
+    case ArcosStatus::kBadParams: return "bad parameters";
+    case ArcosStatus::kPortError: return "port error";
+    case ArcosStatus::kUnknownSubclass: return "unknown robot subclass";
+    case ArcosStatus::kWriteFailed: return "write failed";
+    case ArcosStatus::kLinkLost: return "link lost";
+  }
+  return "?";
+}
+
+std::string ArcosParams::validate() const {
+  auto bad = [](const char* key, const std::string& val, const char* why) {
+    return std::string("arcos.") + key + " = " + val + ": " + why;
+  };
+  if (port.empty()) return bad("port", "\"\"", "must name a device");
+  if (!baud_to_speed(baud)) return bad("baud", std::to_string(baud), "not a termios baud rate");
+  ConvFactors f;
+  if (!subclass.empty() && !factors_for_subclass(subclass, f)) {
+    return bad("subclass", "\"" + subclass + "\"", "unknown (p3dx or p3dx-sh)");
+  }
+  if (!(max_vel_mps > 0.0 && max_vel_mps <= 2.2)) return bad("max_vel_mps", std::to_string(max_vel_mps), "must be in (0, 2.2]");
+  if (!(max_rotvel_dps > 0.0 && max_rotvel_dps <= 500.0)) return bad("max_rotvel_dps", std::to_string(max_rotvel_dps), "must be in (0, 500]");
+  if (cmd_timeout_ms < 50 || cmd_timeout_ms > 10000) return bad("cmd_timeout_ms", std::to_string(cmd_timeout_ms), "must be in [50, 10000]");
+  if (pulse_period_ms < 20 || pulse_period_ms > 500) return bad("pulse_period_ms", std::to_string(pulse_period_ms), "must be in [20, 500] (robot watchdog 2 s)");
+  if (link_loss_ms < 150 || link_loss_ms > 500) return bad("link_loss_ms", std::to_string(link_loss_ms), "must be in [150, 500] (SIPs every 100 ms)");
+  if (sync_reply_timeout_ms < 10 || sync_reply_timeout_ms > 5000) return bad("sync_reply_timeout_ms", std::to_string(sync_reply_timeout_ms), "must be in [10, 5000]");
+  if (handshake_max_tries < 1) return bad("handshake_max_tries", std::to_string(handshake_max_tries), "must be >= 1");
+  if (reconnect_period_ms < 10 || reconnect_period_ms > 10000) return bad("reconnect_period_ms", std::to_string(reconnect_period_ms), "must be in [10, 10000]");
+  return {};
+}
+
+ArcosClient::~ArcosClient() { port_.close(); }
+
+ArcosStatus ArcosClient::configure(const ArcosParams& params, std::string* error) {
+  if (state_ != ClientState::kUnconfigured && state_ != ClientState::kInactive) return ArcosStatus::kBadState;
+  const std::string why = params.validate();
+  if (!why.empty()) {
+    if (error) *error = why;
+    return ArcosStatus::kBadParams;
+  }
+  params_ = params;
+  if (!params_.subclass.empty()) factors_for_subclass(params_.subclass, factors_);
+  state_ = ClientState::kInactive;
+  return ArcosStatus::kOk;
+}
+
+ArcosStatus ArcosClient::activate(TimeNs now_ns, std::string* error) {
+  if (state_ != ClientState::kInactive) return ArcosStatus::kBadState;
+  state_ = ClientState::kConnecting;
+  reconnecting_ = false;
+  have_first_sip_ = false;
+  session_offset_ = {};
+  robot_ = {};
+  next_port_try_ns_ = now_ns;
+  std::string err;
+  if (!port_.open(params_.port, params_.baud, &err)) {
+    ++stats_.port_open_failures;
+    next_port_try_ns_ = now_ns + params_.reconnect_period_ms * kMs;
+    if (error) *error = err;
+    return ArcosStatus::kPortError;
+  }
+  start_handshake(now_ns);
+  return ArcosStatus::kOk;
+}
+
+void ArcosClient::try_open_port(TimeNs now_ns) {
+  if (port_.is_open()) return;
+  if (now_ns < next_port_try_ns_) return;
+  if (!port_.open(params_.port, params_.baud, nullptr)) {
+    ++stats_.port_open_failures;
+    next_port_try_ns_ = now_ns + params_.reconnect_period_ms * kMs;
+    return;
+  }
+  start_handshake(now_ns);
+}
+
+void ArcosClient::start_handshake(TimeNs now_ns) {
+  port_.flush_input();  // stale SIPs or replies from before
+  parser_.reset();
+  hs_ = Hs::kSync;
+  sync_n_ = 0;
+  tries_ = 0;
+  send_cmd(Cmd::kSync0);
+  hs_deadline_ns_ = now_ns + params_.sync_reply_timeout_ms * kMs;
+}
+
+void ArcosClient::step(TimeNs now_ns) {
+  switch (state_) {
+    case ClientState::kUnconfigured:
+    case ClientState::kInactive:
+      return;
+    case ClientState::kConnecting:
+    case ClientState::kLinkLost:
+      if (!port_.is_open()) {
+        try_open_port(now_ns);
+        return;
+      }
+      step_handshake(now_ns);
+      return;
+    case ClientState::kActive:
+      read_input(now_ns);
+      if (state_ != ClientState::kActive) return;
+      if (now_ns - stats_.last_sip_ns > params_.link_loss_ms * kMs) {
+        lose_link(now_ns);
+        return;
+      }
+      write_output(now_ns);
+      return;
+  }
+}
+
+void ArcosClient::step_handshake(TimeNs now_ns) {
+  // Read whatever arrived; packets drive the sequence.
+  for (;;) {
+    const IoResult r = port_.read_some(rx_buf_, 0);
+    if (r.status == IoStatus::kDisconnected || r.status == IoStatus::kError) {
+      port_.close();
+      next_port_try_ns_ = now_ns + params_.reconnect_period_ms * kMs;
+      return;
+    }
+    if (r.status != IoStatus::kOk || r.bytes == 0) break;
+    std::span<const std::uint8_t> in(rx_buf_.data(), r.bytes);
+    for (;;) {
+      bool got = false;
+      const std::size_t used = parser_.feed(in, packet_, got);
+      in = in.subspan(used);
+      if (got) {
+        on_handshake_packet(packet_, now_ns);
+        if (state_ == ClientState::kActive || !port_.is_open()) {
+          // The rest of this read belongs to the active session (later SIPs): keep parsing.
+          if (state_ == ClientState::kActive) {
+            while (!in.empty() || got) {
+              const std::size_t u = parser_.feed(in, packet_, got);
+              in = in.subspan(u);
+              if (got) on_packet(packet_, now_ns);
+              if (!got && in.empty()) break;
+            }
+          }
+          return;
+        }
+      }
+      if (!got && in.empty()) break;
+    }
+  }
+  stats_.bad_checksums = parser_.stats().bad_checksums;
+  stats_.junk_bytes = parser_.stats().junk_bytes;
+  if (now_ns < hs_deadline_ns_) return;
+  // No (fitting) reply in time: start over, after a CLOSE every third try in case the robot is
+  // open but silent; after too many tries, reopen the port.
+  ++tries_;
+  ++stats_.handshake_restarts;
+  events_ |= kEventHandshakeRestart;
+  if (tries_ >= params_.handshake_max_tries) {
+    port_.close();
+    next_port_try_ns_ = now_ns + params_.reconnect_period_ms * kMs;
+    return;
+  }
+  if (tries_ % 3 == 0) send_cmd(Cmd::kClose);
+  hs_ = Hs::kSync;
+  sync_n_ = 0;
+  send_cmd(Cmd::kSync0);
+  hs_deadline_ns_ = now_ns + params_.sync_reply_timeout_ms * kMs;
+}
+
+void ArcosClient::on_handshake_packet(const Packet& p, TimeNs now_ns) {
+  const bool is_sip = p.type == kTypeSipStopped || p.type == kTypeSipMoving;
+  if (hs_ == Hs::kOpening) {
+    if (is_sip) {
+      // First SIP of the session: active.
+      state_ = ClientState::kActive;
+      ++robot_.session;
+      if (reconnecting_) {
+        ++stats_.reconnects;
+        stats_.reconnected_at_ns = now_ns;
+        events_ |= kEventReconnected | kEventOdomGap;
+      } else {
+        events_ |= kEventConnected;
+      }
+      have_first_sip_ = false;  // the new session's counters start the unwrap afresh
+      sent_once_ = false;
+      stats_.last_sip_ns = now_ns;
+      on_packet(p, now_ns);
+      return;
+    }
+    if (p.type == kTypeConfig) on_packet(p, now_ns);
+    return;
+  }
+  if (is_sip) {
+    // Already open (streaming from an earlier session): close it and start again.
+    send_cmd(Cmd::kClose);
+    ++stats_.handshake_restarts;
+    events_ |= kEventHandshakeRestart;
+    sync_n_ = 0;
+    send_cmd(Cmd::kSync0);
+    hs_deadline_ns_ = now_ns + params_.sync_reply_timeout_ms * kMs;
+    return;
+  }
+  if (p.type != sync_n_) {
+    // Out of sequence: restart at SYNC0.
+    ++stats_.handshake_restarts;
+    events_ |= kEventHandshakeRestart;
+    sync_n_ = 0;
+    send_cmd(Cmd::kSync0);
+    hs_deadline_ns_ = now_ns + params_.sync_reply_timeout_ms * kMs;
+    return;
+  }
+  if (sync_n_ < 2) {
+    ++sync_n_;
+    send_cmd(sync_n_ == 1 ? Cmd::kSync1 : Cmd::kSync2);
+    hs_deadline_ns_ = now_ns + params_.sync_reply_timeout_ms * kMs;
+    return;
+  }
+  SyncReply reply;
+  if (decode_sync_reply(p, reply) != DecodeStatus::kOk) {
+    sync_n_ = 0;
+    send_cmd(Cmd::kSync0);
+    hs_deadline_ns_ = now_ns + params_.sync_reply_timeout_ms * kMs;
+    return;
+  }
+  identity_ = reply;
+  // Factors: the configured subclass wins (the robot wins on a mismatch only if none is set).
+  const std::string& sub = params_.subclass.empty() ? identity_.subclass : params_.subclass;
+  if (!factors_for_subclass(sub, factors_)) {
+    events_ |= kEventUnknownSubclass;
+    send_cmd(Cmd::kClose);
+    port_.close();
+    state_ = ClientState::kInactive;  // a configuration problem: retrying will not help
+    return;
+  }
+  send_int(Cmd::kOpen, 1);
+  send_int(Cmd::kSonar, params_.sonar ? 1 : 0);
+  if (params_.request_config) send_int(Cmd::kConfig, 1);
+  if (params_.enable_motors) send_int(Cmd::kEnable, 1);
+  hs_ = Hs::kOpening;
+  // The first SIP is due within 100 ms of OPEN; a missing one counts against link_loss_ms.
+  hs_deadline_ns_ = now_ns + params_.link_loss_ms * kMs;
+}
+
+void ArcosClient::read_input(TimeNs now_ns) {
+  for (;;) {
+    const IoResult r = port_.read_some(rx_buf_, 0);
+    if (r.status == IoStatus::kDisconnected || r.status == IoStatus::kError) {
+      lose_link(now_ns);
+      return;
+    }
+    if (r.status != IoStatus::kOk || r.bytes == 0) break;
+    std::span<const std::uint8_t> in(rx_buf_.data(), r.bytes);
+    for (;;) {
+      bool got = false;
+      const std::size_t used = parser_.feed(in, packet_, got);
+      in = in.subspan(used);
+      if (got) on_packet(packet_, now_ns);
+      if (state_ != ClientState::kActive) return;  // an immediate stop found the link gone
+      if (!got && in.empty()) break;
+    }
+    if (r.bytes < rx_buf_.size()) break;
+  }
+  stats_.bad_checksums = parser_.stats().bad_checksums;
+  stats_.junk_bytes = parser_.stats().junk_bytes;
+}
+
+void ArcosClient::on_packet(const Packet& p, TimeNs now_ns) {
+  if (p.type == kTypeSipStopped || p.type == kTypeSipMoving) {
+    if (decode_sip(p, sip_) == DecodeStatus::kOk) on_sip(sip_, now_ns);
+  } else if (p.type == kTypeConfig) {
+    ConfigPacket c;
+    if (decode_config(p, c) == DecodeStatus::kOk) config_ = std::move(c);
+  }
+}
+
+void ArcosClient::on_sip(const Sip& s, TimeNs now_ns) {
+  ++stats_.sips;
+  stats_.last_sip_ns = now_ns;
+  if (!have_first_sip_) {
+    // Start of a session: sign-extend the 15-bit counters (a robot at -1 mm reports 32767).
+    have_first_sip_ = true;
+    x_counts_ = s.xpos_raw >= 0x4000 ? s.xpos_raw - 0x8000 : s.xpos_raw;
+    y_counts_ = s.ypos_raw >= 0x4000 ? s.ypos_raw - 0x8000 : s.ypos_raw;
+    th_counts_ = s.thpos_raw;
+    if (robot_.session > 1 || robot_.sip_count > 0) {
+      // Continuity across sessions: the new counters' pose maps onto the last known pose.
+      const core::Pose2 raw{x_counts_ * factors_.dist_conv_mm * 1e-3, y_counts_ * factors_.dist_conv_mm * 1e-3,
+                            th_counts_ * factors_.angle_conv_rad};
+      session_offset_ = robot_.odom * raw.inverse();
+    }
+  } else {
+    x_counts_ += delta15(last_x_raw_, s.xpos_raw);
+    y_counts_ += delta15(last_y_raw_, s.ypos_raw);
+    th_counts_ += delta_th(last_th_raw_, s.thpos_raw);
+  }
+  last_x_raw_ = s.xpos_raw;
+  last_y_raw_ = s.ypos_raw;
+  last_th_raw_ = s.thpos_raw;
+  const core::Pose2 raw{x_counts_ * factors_.dist_conv_mm * 1e-3, y_counts_ * factors_.dist_conv_mm * 1e-3,
+                        th_counts_ * factors_.angle_conv_rad};
+  robot_.odom = session_offset_ * raw;
+  robot_.stamp_ns = now_ns;
+  ++robot_.sip_count;
+  robot_.left_mps = s.lvel_raw * factors_.vel_conv_mmps * 1e-3;
+  robot_.right_mps = s.rvel_raw * factors_.vel_conv_mmps * 1e-3;
+  robot_.v_mps = 0.5 * (robot_.left_mps + robot_.right_mps);
+  robot_.w_radps = s.has(SipTail::kRotVel)
+                       ? s.rotvel_raw * 0.1 * kDegToRad
+                       : 0.5 * (s.rvel_raw - s.lvel_raw) * factors_.vel_conv_mmps * factors_.diff_conv;
+  robot_.flags = s.flags;
+  robot_.motors_enabled = s.motors_enabled();
+  robot_.estop_pressed = s.estop_pressed();
+  robot_.left_stall = s.left_stalled();
+  robot_.right_stall = s.right_stalled();
+  robot_.front_bumpers = s.front_bumpers();
+  robot_.rear_bumpers = s.rear_bumpers();
+  robot_.battery_v = s.has(SipTail::kBatteryX10) ? s.battery_x10 * 0.1 : s.battery_dv * 0.1;
+  robot_.sonar_count = s.sonar_count;
+  for (std::size_t i = 0; i < s.sonar_count; ++i) {
+    const auto& so = s.sonars[i];
+    if (so.number < kMaxSonars) robot_.sonar_range_m[so.number] = so.range_raw * factors_.range_conv_mm * 1e-3;
+  }
+  // Safety events on the rising edge; the stop itself is applied in write_output().
+  const bool stall = robot_.left_stall || robot_.right_stall;
+  if ((robot_.front_bumpers && !prev_front_) || (robot_.rear_bumpers && !prev_rear_)) events_ |= kEventBumper;
+  if (stall && !prev_stall_) {
+    events_ |= kEventStall;
+    stall_latch_ns_ = now_ns;
+  }
+  if (robot_.estop_pressed && !prev_estop_) events_ |= kEventEStop;
+  const bool new_bump = (robot_.front_bumpers && !prev_front_) || (robot_.rear_bumpers && !prev_rear_);
+  prev_front_ = robot_.front_bumpers;
+  prev_rear_ = robot_.rear_bumpers;
+  prev_stall_ = stall;
+  prev_estop_ = robot_.estop_pressed;
+  if ((new_bump || (stall && stall_latch_ns_ == now_ns)) && state_ == ClientState::kActive) {
+    // Stop at once, not at the next keep-alive.
+    sent_once_ = false;
+    write_output(now_ns);
+  }
+}
+
+void ArcosClient::lose_link(TimeNs now_ns) {
+  ++stats_.link_losses;
+  stats_.link_lost_at_ns = now_ns;
+  events_ |= kEventLinkLost;
+  state_ = ClientState::kLinkLost;
+  reconnecting_ = true;
+  port_.close();
+  // Try at once (a port that vanished may already be back), then every reconnect period.
+  next_port_try_ns_ = now_ns;
+}
+
+void ArcosClient::set_velocity(double v_mps, double w_radps, TimeNs now_ns) {
+  const double vmax = params_.max_vel_mps, wmax = params_.max_rotvel_dps * kDegToRad;
+  cmd_v_mps_ = std::isfinite(v_mps) ? std::clamp(v_mps, -vmax, vmax) : 0.0;
+  cmd_w_radps_ = std::isfinite(w_radps) ? std::clamp(w_radps, -wmax, wmax) : 0.0;
+  cmd_stamp_ns_ = now_ns;
+  have_cmd_ = true;
+  cmd_timed_out_ = false;
+}
+
+void ArcosClient::write_output(TimeNs now_ns) {
+  double v = 0.0, w = 0.0;
+  if (have_cmd_ && now_ns - cmd_stamp_ns_ <= params_.cmd_timeout_ms * kMs) {
+    v = cmd_v_mps_;
+    w = cmd_w_radps_;
+  } else if (have_cmd_ && !cmd_timed_out_) {
+    cmd_timed_out_ = true;
+    if (cmd_v_mps_ != 0.0 || cmd_w_radps_ != 0.0) events_ |= kEventCmdTimeout;
+  }
+  // Bumpers: only motion away from the pressed side. Stall: stop until a newer command.
+  if (robot_.front_bumpers) v = std::min(v, 0.0);
+  if (robot_.rear_bumpers) v = std::max(v, 0.0);
+  if (stall_latch_ns_ >= 0) {
+    if (cmd_stamp_ns_ > stall_latch_ns_) {
+      stall_latch_ns_ = -1;
+    } else {
+      v = w = 0.0;
+    }
+  }
+  const bool changed = !sent_once_ || v != sent_v_mps_ || w != sent_w_radps_;
+  const bool due = now_ns - last_tx_ns_ >= params_.pulse_period_ms * kMs;
+  if (!changed && !due) return;
+  bool ok;
+  if (!changed && v == 0.0 && w == 0.0) {
+    ok = send_cmd(Cmd::kPulse);
+    ++stats_.pulses_tx;
+  } else {
+    ok = send_velocity(v, w);
+    ++stats_.commands_tx;
+  }
+  if (!ok) {
+    lose_link(now_ns);
+    return;
+  }
+  sent_v_mps_ = v;
+  sent_w_radps_ = w;
+  sent_once_ = true;
+  last_tx_ns_ = now_ns;
+}
+
+bool ArcosClient::send_velocity(double v_mps, double w_radps) {
+  if (params_.use_vel2) {
+    const double half_track_mm = 1.0 / factors_.diff_conv;  // (R - L) / 2 * diff = w
+    const double vl = v_mps * 1000.0 - w_radps * half_track_mm;
+    const double vr = v_mps * 1000.0 + w_radps * half_track_mm;
+    return send_int(Cmd::kVel2, vel2_value(vl, vr, factors_.vel2_divisor_mmps));
+  }
+  const int v_mmps = static_cast<int>(std::lround(v_mps * 1000.0 / factors_.vel_conv_mmps));
+  const int w_dps = static_cast<int>(std::lround(w_radps / kDegToRad));
+  return send_int(Cmd::kVel, v_mmps) && send_int(Cmd::kRVel, w_dps);
+}
+
+bool ArcosClient::send(const Frame& f) {
+  if (!port_.is_open()) return false;
+  const IoResult r = port_.write_all(f.view(), 20);
+  stats_.bytes_tx += r.bytes;
+  if (r.status != IoStatus::kOk) return false;
+  ++stats_.frames_tx;
+  return true;
+}
+
+bool ArcosClient::send_cmd(Cmd c) {
+  encode(c, frame_);
+  return send(frame_);
+}
+
+bool ArcosClient::send_int(Cmd c, int v) {
+  if (encode_int(c, v, frame_) != EncodeStatus::kOk) return false;
+  return send(frame_);
+}
+
+ArcosStatus ArcosClient::deactivate(TimeNs now_ns) {
+  (void)now_ns;
+  if (state_ == ClientState::kUnconfigured || state_ == ClientState::kInactive) return ArcosStatus::kBadState;
+  bool ok = true;
+  if (port_.is_open()) {
+    if (state_ == ClientState::kActive) {
+      ok = send_velocity(0.0, 0.0) && send_int(Cmd::kEnable, 0);
+    }
+    ok = send_cmd(Cmd::kClose) && ok;
+    port_.drain();
+    port_.close();
+  }
+  have_cmd_ = false;
+  state_ = ClientState::kInactive;
+  return ok ? ArcosStatus::kOk : ArcosStatus::kWriteFailed;
+}
+
+}  // namespace splam::drivers::arcos
