@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <numbers>
 
 namespace splam::core {
 
@@ -69,6 +70,7 @@ struct Localizer::Workspace {
   std::vector<ScanRecord> records;
   int record_head = 0, record_count = 0;
   ScanGeometry geometry;
+  const LaserScan* scan = nullptr;  // during process() only
   bool have_geometry = false;
   std::uint32_t beam_count = 0;
 };
@@ -110,6 +112,22 @@ void Localizer::reset(const Pose2& T_map_base_initial) {
   last_ = {};
 }
 
+int Localizer::associated_slot(int feature_index) const {
+  const Workspace& w = *ws_;
+  for (int oi = 0; oi < w.obs_count; ++oi) {
+    const Observation& o = w.obs[static_cast<std::size_t>(oi)];
+    if (o.feature != feature_index || o.assoc_count == 0) continue;
+    int best = 0;
+    for (int ai = 1; ai < o.assoc_count; ++ai) {
+      const Association& a = o.assoc[static_cast<std::size_t>(ai)];
+      const Association& b = o.assoc[static_cast<std::size_t>(best)];
+      if (a.points > b.points || (a.points == b.points && a.score_m < b.score_m)) best = ai;
+    }
+    return o.assoc[static_cast<std::size_t>(best)].slot;
+  }
+  return -1;
+}
+
 int Localizer::record_count() const { return ws_->record_count; }
 const ScanRecord& Localizer::record(int i) const {
   const int idx = (ws_->record_head + i) % kRecordCapacity;
@@ -139,16 +157,22 @@ LocalizationResult Localizer::process(const LaserScan& scan, const Pose2& T_odom
   ws_->geometry = scan.geometry;
   ws_->beam_count = scan.beam_count;
   ws_->have_geometry = true;
+  ws_->scan = &scan;
   extractor_.extract(scan, *features_);
-  return run(*features_, T_odom_base, nullptr);
+  const LocalizationResult r = run(*features_, T_odom_base, nullptr);
+  ws_->scan = nullptr;
+  return r;
 }
 
 LocalizationResult Localizer::process_known_pose(const LaserScan& scan, const Pose2& T_map_base) {
   ws_->geometry = scan.geometry;
   ws_->beam_count = scan.beam_count;
   ws_->have_geometry = true;
+  ws_->scan = &scan;
   extractor_.extract(scan, *features_);
-  return run(*features_, T_map_base, &T_map_base);
+  const LocalizationResult r = run(*features_, T_map_base, &T_map_base);
+  ws_->scan = nullptr;
+  return r;
 }
 
 LocalizationResult Localizer::process_features(const FeatureSet& features, const Pose2& T_odom_base) {
@@ -689,18 +713,27 @@ void Localizer::check_contradictions(const FeatureSet& fs, const Pose2& T_map_ba
     a_step = w.geometry.angle_step_rad;
     beams = static_cast<int>(w.beam_count);
   } else {
-    const int i0 = 0, i1 = fs.point_count - 1;
-    const int b0 = fs.point_beam[static_cast<std::size_t>(i0)], b1 = fs.point_beam[static_cast<std::size_t>(i1)];
-    if (b1 == b0) return;
-    const double p0 = std::atan2(fs.points[static_cast<std::size_t>(i0)].y(), fs.points[static_cast<std::size_t>(i0)].x());
+    // The step from the first two points with different beams; the bearing of the first.
+    int i1 = 1;
+    while (i1 < fs.point_count && fs.point_beam[static_cast<std::size_t>(i1)] == fs.point_beam[0]) ++i1;
+    if (i1 >= fs.point_count) return;
+    const int b0 = fs.point_beam[0], b1 = fs.point_beam[static_cast<std::size_t>(i1)];
+    const double p0 = std::atan2(fs.points[0].y(), fs.points[0].x());
     const double p1 = std::atan2(fs.points[static_cast<std::size_t>(i1)].y(), fs.points[static_cast<std::size_t>(i1)].x());
     a_step = wrap_angle(p1 - p0) / (b1 - b0);
     a_min = p0 - b0 * a_step;
-    beams = b1 + 1;
+    const int bl = fs.point_beam[static_cast<std::size_t>(fs.point_count - 1)];
+    beams = bl + 1;
   }
   if (a_step == 0.0 || beams <= 0) return;
   beams = std::min(beams, static_cast<int>(kMaxBeams));
   std::fill(w.beam_range.begin(), w.beam_range.begin() + beams, -1.0f);
+  if (w.scan != nullptr) {
+    // Nothing hit within range: the beam passed through whatever the map holds in front.
+    const float far = static_cast<float>(w.geometry.range_max_m > 0.0 ? w.geometry.range_max_m : 1e3);
+    for (int b = 0; b < beams; ++b)
+      if (w.scan->code[static_cast<std::size_t>(b)] == kBeamNoReturn) w.beam_range[static_cast<std::size_t>(b)] = far;
+  }
   for (int k = 0; k < fs.point_count; ++k) {
     const int b = fs.point_beam[static_cast<std::size_t>(k)];
     if (b >= 0 && b < beams) w.beam_range[static_cast<std::size_t>(b)] = fs.point_range_m[static_cast<std::size_t>(k)];
@@ -723,7 +756,10 @@ void Localizer::check_contradictions(const FeatureSet& fs, const Pose2& T_map_ba
     for (int k = 0; k < kProbe; ++k) {
       const Vec2 q = T_laser_map.transform(point_at_length(poly, mf.length_m * (k + 0.5) / kProbe));
       const double rho = q.norm();
-      const int b = static_cast<int>(std::lround((std::atan2(q.y(), q.x()) - a_min) / a_step));
+      // Bearing from beam 0 in the direction of the steps, in [0, 2 pi): fields of view over 180 deg.
+      double rel = wrap_angle(std::atan2(q.y(), q.x()) - a_min) * (a_step > 0.0 ? 1.0 : -1.0);
+      if (rel < 0.0) rel += 2.0 * std::numbers::pi;
+      const int b = static_cast<int>(std::lround(rel / std::abs(a_step)));
       if (b < 0 || b >= beams) continue;
       const float rr = w.beam_range[static_cast<std::size_t>(b)];
       if (rr >= 0.0f && rr > rho + params_.see_through_m) ++through;

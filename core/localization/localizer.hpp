@@ -143,6 +143,9 @@ class Localizer {
   const LocalizationResult& last_result() const { return last_; }
   Pose2 pose() const { return T_map_base_; }
   std::uint64_t scans() const { return scan_count_; }
+  /// The map slot an observed feature (index into last_features() or the FeatureSet given) was
+  /// associated with in the last scan (its primary association), or -1.
+  int associated_slot(int feature_index) const;
   /// The last scans' records, oldest first (capacity 1024).
   int record_count() const;
   const ScanRecord& record(int i) const;

@@ -233,7 +233,8 @@ std::span<const Vec2> FeatureMap::polyline(int slot) const {
 
 int FeatureMap::allocate_slot(MapFeatureKind kind) {
   // Keep a margin of index nodes so a new feature can always be indexed.
-  const bool nodes_ok = free_node_count_ >= 4 * params_.grid_nodes_per_feature;
+  const bool nodes_ok = free_node_count_ >= std::min<int>(4 * params_.grid_nodes_per_feature,
+                                                          static_cast<int>(nodes_.size()) / 2);
   const bool block_ok = kind == MapFeatureKind::kLine || free_block_count_ > 0;
   if (free_count_ == 0 || !nodes_ok || !block_ok) {
     ++refused_;

@@ -1,0 +1,265 @@
+#include <catch2/catch.hpp>
+#include <memory>
+#include <random>
+
+#include "core/localization/localizer.hpp"
+#include "rt/alloc_counter.hpp"
+#include "synthetic.hpp"
+
+using namespace splam::core;
+using splam::test::ray_scan;
+using splam::test::ScanSpec;
+using splam::test::simple_lines;
+
+namespace {
+
+const char* kRoom = R"({"format": "splam-world/1", "name": "room", "start": {"x": 2, "y": 3, "theta": 0},
+  "walls": [
+    {"type": "polyline", "points": [[0, 0], [8, 0], [8, 6], [0, 6]], "closed": true},
+    {"type": "segment", "from": [3.5, 1.5], "to": [5.0, 2.3]},
+    {"type": "polyline", "points": [[5, 4], [6, 4], [6, 5]]}
+  ]})";
+
+// A long straight corridor: with a 5.6 m laser its ends are never seen.
+const char* kCorridor = R"({"format": "splam-world/1", "name": "corridor", "start": {"x": 0, "y": 1, "theta": 0},
+  "walls": [
+    {"type": "polyline", "points": [[-40, 0], [40, 0], [40, 2], [-40, 2]], "closed": true}
+  ]})";
+
+struct Rig {
+  explicit Rig(const char* world_json, LocalizerParams lp = {}, MapParams mp = {})
+      : world(splam::test::load_world(world_json)), loc(FeatureParams{}, lp, mp), fs(std::make_unique<FeatureSet>()) {}
+
+  LocalizationResult step(const Pose2& truth, const Pose2& odom, double noise_m = 0.005) {
+    spec.noise_m = noise_m;
+    const LaserScan scan = ray_scan(world, truth, spec, &rng);
+    simple_lines(scan, *fs);
+    return loc.process_features(*fs, odom);
+  }
+
+  splam::hil::World world;
+  Localizer loc;
+  std::unique_ptr<FeatureSet> fs;
+  ScanSpec spec;
+  std::mt19937 rng{42};
+};
+
+double pos_err(const Pose2& a, const Pose2& b) { return std::hypot(a.x_m - b.x_m, a.y_m - b.y_m); }
+double rot_err(const Pose2& a, const Pose2& b) { return std::abs(wrap_angle(a.th_rad - b.th_rad)); }
+
+}  // namespace
+
+TEST_CASE("first scan initializes the map at the given pose", "[core][localization]") {
+  Rig rig(kRoom);
+  const Pose2 truth{2.0, 3.0, 0.3};
+  rig.loc.reset(truth);
+  const auto r = rig.step(truth, {});
+  CHECK(r.status == LocStatus::kInitialized);
+  CHECK(pos_err(r.T_map_base, truth) == 0.0);
+  CHECK(r.observed > 3);
+  CHECK(r.added == rig.loc.map().size());
+  CHECK(rig.loc.map().size() >= 4);
+  // Every map line lies on a wall of the world (the map frame is the world frame here).
+  for (const MapFeature& f : rig.loc.map().slots()) {
+    if (!f.alive) continue;
+    for (const Vec2& e : f.ends) CHECK(rig.world.clearance_m(e) < 0.03);
+  }
+}
+
+TEST_CASE("pose correction recovers a known odometry offset", "[core][localization]") {
+  Rig rig(kRoom);
+  const Pose2 t0{2.0, 3.0, 0.3};
+  rig.loc.reset(t0);
+  rig.step(t0, {});
+  const Pose2 motion{0.3, 0.05, 0.05};
+  const Pose2 t1 = t0 * motion;
+  // Odometry over-reports: 8 cm forward, 6 cm sideways, 2 degrees.
+  const Pose2 odo1 = Pose2{} * Pose2{motion.x_m + 0.08, motion.y_m - 0.06, motion.th_rad + 0.035};
+  const auto r = rig.step(t1, odo1);
+  REQUIRE(r.status == LocStatus::kLocalized);
+  CHECK(r.degenerate_dims == 0);
+  CHECK(pos_err(r.T_map_base, t1) < 0.01);
+  CHECK(rot_err(r.T_map_base, t1) < 0.003);
+  CHECK(r.matched >= 3);
+  CHECK(r.quality > 0.5);
+  CHECK(r.covariance(0, 0) > 0.0);
+  CHECK(r.covariance(0, 0) < 1e-3);
+}
+
+TEST_CASE("associations pair each observed wall with the map wall it came from", "[core][localization]") {
+  Rig rig(kRoom);
+  const Pose2 t0{2.0, 3.0, 0.0};
+  rig.loc.reset(t0);
+  rig.step(t0, {});
+  const Pose2 motion{0.5, 0.0, 0.2};
+  const Pose2 t1 = t0 * motion;
+  // 15 cm and 4 degrees of odometry error.
+  const auto r = rig.step(t1, Pose2{motion.x_m + 0.12, motion.y_m + 0.09, motion.th_rad - 0.07});
+  REQUIRE(r.status == LocStatus::kLocalized);
+  int checked = 0;
+  const Pose2 T_map_laser = t1;  // the laser sits on the base centre here
+  for (int i = 0; i < rig.fs->count; ++i) {
+    const int slot = rig.loc.associated_slot(i);
+    if (slot < 0) continue;
+    const Feature& f = rig.fs->items[static_cast<std::size_t>(i)];
+    // The observed points, placed at the true pose, lie on the associated map feature.
+    const Vec2 mid = T_map_laser.transform(rig.fs->points[static_cast<std::size_t>((f.first_point + f.last_point) / 2)]);
+    CHECK(rig.loc.map().closest(slot, mid).distance_m < 0.03);
+    ++checked;
+  }
+  CHECK(checked >= 3);
+}
+
+TEST_CASE("a wall far from every map feature is not associated but added", "[core][localization]") {
+  const char* before = R"({"format": "splam-world/1", "name": "a", "start": {"x": 2, "y": 3, "theta": 0},
+    "walls": [{"type": "polyline", "points": [[0, 0], [8, 0], [8, 6], [0, 6]], "closed": true}]})";
+  const char* after = R"({"format": "splam-world/1", "name": "b", "start": {"x": 2, "y": 3, "theta": 0},
+    "walls": [{"type": "polyline", "points": [[0, 0], [8, 0], [8, 6], [0, 6]], "closed": true},
+              {"type": "segment", "from": [3.5, 4.6], "to": [4.5, 4.2]}]})";
+  Rig rig(before);
+  const Pose2 t0{2.0, 3.0, 0.0};
+  rig.loc.reset(t0);
+  rig.step(t0, {});
+  const int before_count = rig.loc.map().size();
+  Rig rig2(after);
+  const LaserScan scan = ray_scan(rig2.world, t0, rig2.spec);
+  simple_lines(scan, *rig.fs);
+  const auto r = rig.loc.process_features(*rig.fs, {});
+  REQUIRE(r.status == LocStatus::kLocalized);
+  CHECK(r.added >= 1);
+  CHECK(rig.loc.map().size() > before_count);
+  CHECK(pos_err(r.T_map_base, t0) < 0.01);
+}
+
+TEST_CASE("in a straight corridor the along-corridor direction keeps the odometry", "[core][localization]") {
+  Rig rig(kCorridor);
+  const Pose2 t0{0.0, 1.0, 0.0};
+  rig.loc.reset(t0);
+  rig.step(t0, {});
+  const Pose2 t1{1.0, 1.0, 0.0};
+  // Odometry: 20 cm too far along, 5 cm across, 1 degree.
+  const Pose2 odo{1.2, 0.05, 0.0175};
+  const auto r = rig.step(t1, odo);
+  REQUIRE(r.status == LocStatus::kLocalized);
+  CHECK(r.degenerate_dims == 1);
+  const Pose2 pred = t0 * odo;
+  CHECK(std::abs(r.T_map_base.x_m - pred.x_m) < 0.01);  // along: the prediction
+  CHECK(std::abs(r.T_map_base.y_m - 1.0) < 0.01);       // across: corrected
+  CHECK(rot_err(r.T_map_base, t1) < 0.003);             // heading: corrected
+  // The covariance says the along direction is the uncertain one.
+  CHECK(r.covariance(0, 0) > 10.0 * r.covariance(1, 1));
+}
+
+TEST_CASE("too few matches fall back to the prediction and lower the quality", "[core][localization]") {
+  Rig rig(kRoom);
+  const Pose2 t0{2.0, 3.0, 0.0};
+  rig.loc.reset(t0);
+  rig.step(t0, {});
+  FeatureSet& empty = *rig.fs;
+  empty.count = 0;
+  empty.point_count = 0;
+  double q = 1.0;
+  for (int i = 1; i <= 3; ++i) {
+    const auto r = rig.loc.process_features(empty, Pose2{0.1 * i, 0.0, 0.0});
+    CHECK(r.status == LocStatus::kPredictionOnly);
+    CHECK(r.consecutive_fallbacks == i);
+    CHECK(r.quality < q);
+    q = r.quality;
+    CHECK(r.T_map_base.x_m == Approx(2.0 + 0.1 * i));
+  }
+  // A good scan again: localized, the count resets.
+  const auto r = rig.step(Pose2{2.3, 3.0, 0.0}, Pose2{0.3, 0.0, 0.0});
+  CHECK(r.status == LocStatus::kLocalized);
+  CHECK(r.consecutive_fallbacks == 0);
+}
+
+TEST_CASE("localization over a drive stays within centimetres with noisy odometry", "[core][localization]") {
+  Rig rig(kRoom);
+  Pose2 truth{2.0, 3.0, 0.0};
+  Pose2 odo{};
+  rig.loc.reset(truth);
+  rig.step(truth, odo);
+  std::mt19937 rng(7);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  double max_err = 0.0, max_rot = 0.0;
+  // A loop around the inner obstacle: out along y=1, up x=7, back along y=5... then home.
+  const Vec2 waypoints[] = {{2.0, 0.9}, {7.0, 0.9}, {7.0, 5.3}, {2.0, 5.3}, {1.0, 3.0}, {2.0, 0.9}};
+  int wp = 0;
+  for (int k = 0; k < 400 && wp < 6; ++k) {
+    const Vec2 goal = waypoints[wp];
+    const Vec2 d = goal - truth.translation();
+    if (d.norm() < 0.1) { ++wp; continue; }
+    const double heading = std::atan2(d.y(), d.x());
+    const double turn = std::clamp(wrap_angle(heading - truth.th_rad), -0.3, 0.3);
+    const double fwd = std::abs(turn) > 0.25 ? 0.0 : std::min(0.1, d.norm());
+    const Pose2 motion{fwd, 0.0, turn};
+    truth = truth * motion;
+    // Odometry: 3% scale and 1.5 deg/m heading bias plus noise.
+    const Pose2 motion_odo{fwd * 1.03 + 0.003 * n01(rng), 0.002 * n01(rng), turn * 1.02 + 0.026 * fwd + 0.002 * n01(rng)};
+    odo = odo * motion_odo;
+    const auto r = rig.step(truth, odo);
+    max_err = std::max(max_err, pos_err(r.T_map_base, truth));
+    max_rot = std::max(max_rot, rot_err(r.T_map_base, truth));
+  }
+  CHECK(wp == 6);
+  CHECK(max_err < 0.05);
+  CHECK(max_rot < 0.026);
+}
+
+TEST_CASE("per-scan processing does not allocate", "[core][localization]") {
+  Rig rig(kRoom);
+  Pose2 truth{2.0, 3.0, 0.0};
+  rig.loc.reset(truth);
+  std::uint64_t allocs = 0;
+  for (int k = 0; k < 20; ++k) {
+    const LaserScan scan = ray_scan(rig.world, truth, rig.spec, &rig.rng);
+    simple_lines(scan, *rig.fs);
+    splam::rt::AllocationScope scope;
+    rig.loc.process_features(*rig.fs, Pose2{0.05 * k, 0.0, 0.0});
+    allocs += scope.count();
+    truth.x_m += 0.05;
+  }
+  CHECK(splam::rt::alloc_hook_installed());
+  CHECK(allocs == 0);
+}
+
+TEST_CASE("a full map refuses new features and says so", "[core][localization]") {
+  MapParams mp;
+  mp.capacity = 2;
+  Rig rig(kRoom, LocalizerParams{}, mp);
+  const Pose2 t0{2.0, 3.0, 0.0};
+  rig.loc.reset(t0);
+  const auto r = rig.step(t0, {});
+  CHECK(r.observed > 2);
+  CHECK(r.map_full);
+  CHECK(rig.loc.map().size() == 2);
+  CHECK(rig.loc.map().refused() >= 1);
+  // And it goes on localizing against what it has.
+  const auto r2 = rig.step(t0, {});
+  CHECK(r2.map_full);
+}
+
+TEST_CASE("a feature seen once and then seen through is pruned", "[core][localization]") {
+  const char* with = R"({"format": "splam-world/1", "name": "a", "start": {"x": 2, "y": 3, "theta": 0},
+    "walls": [{"type": "polyline", "points": [[0, 0], [6.5, 0], [6.5, 6], [0, 6]], "closed": true},
+              {"type": "segment", "from": [4.0, 2.5], "to": [4.0, 3.5]}]})";
+  const char* without = R"({"format": "splam-world/1", "name": "b", "start": {"x": 2, "y": 3, "theta": 0},
+    "walls": [{"type": "polyline", "points": [[0, 0], [6.5, 0], [6.5, 6], [0, 6]], "closed": true}]})";
+  Rig rig(with);
+  const Pose2 t0{2.0, 3.0, 0.0};
+  rig.loc.reset(t0);
+  rig.step(t0, {});
+  const int n0 = rig.loc.map().size();
+  // Someone carried the board away: the laser now sees the wall behind it.
+  auto gone = splam::test::load_world(without);
+  int pruned = 0;
+  for (int k = 0; k < 3; ++k) {
+    const LaserScan scan = ray_scan(gone, t0, rig.spec);
+    simple_lines(scan, *rig.fs);
+    pruned += rig.loc.process_features(*rig.fs, {}).pruned;
+  }
+  CHECK(pruned == 1);
+  CHECK(rig.loc.map().size() < n0 + 1);
+  for (const MapFeature& f : rig.loc.map().slots())
+    if (f.alive) CHECK(std::abs(f.bb_min.x() - 4.0) + std::abs(f.bb_max.x() - 4.0) > 0.1);
+}
