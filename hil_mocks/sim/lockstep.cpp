@@ -1,0 +1,183 @@
+#include "hil_mocks/sim/lockstep.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <numbers>
+
+#include "rt/alloc_counter.hpp"
+
+namespace splam::hil::sim {
+
+using core::Pose2;
+using core::Vec2;
+
+SimRobot::SimRobot(const Pose2& start, const OdometryErrorParams& params, std::uint32_t seed)
+    : p_(params), truth_(start), odom_(start), rng_(seed) {}
+
+namespace {
+
+/// Exact unicycle motion over one step (an arc of length ds turning dth).
+Pose2 advance(const Pose2& p, double ds, double dth) {
+  const double mid = p.th_rad + 0.5 * dth;
+  // Chord of the arc: 2 sin(dth/2) / dth * ds (-> ds for a straight step).
+  const double chord = std::abs(dth) > 1e-9 ? ds * std::sin(0.5 * dth) / (0.5 * dth) : ds;
+  return {p.x_m + chord * std::cos(mid), p.y_m + chord * std::sin(mid), core::wrap_angle(p.th_rad + dth)};
+}
+
+}  // namespace
+
+void SimRobot::step(double v_mps, double w_radps, double dt_s) {
+  const double ds = v_mps * dt_s, dth = w_radps * dt_s;
+  truth_ = advance(truth_, ds, dth);
+  distance_m_ += std::abs(ds);
+  const double ads = std::abs(ds), adth = std::abs(dth);
+  const double ds_o = ds * (1.0 + p_.scale_error) + gauss_(rng_) * p_.trans_noise_m_per_sqrt_m * std::sqrt(ads);
+  const double dth_o = dth * (1.0 + p_.rot_scale_error) + p_.heading_bias_rad_per_m * ads +
+                       gauss_(rng_) * p_.rot_noise_rad_per_sqrt_m * std::sqrt(ads) +
+                       gauss_(rng_) * p_.rot_noise_rad_per_sqrt_rad * std::sqrt(adth);
+  odom_ = advance(odom_, ds_o, dth_o);
+}
+
+WaypointFollower::WaypointFollower(const Tour& tour, const FollowerParams& params) : tour_(tour), p_(params) {}
+
+bool WaypointFollower::command(const Pose2& pose, double& v, double& w) {
+  v = w = 0.0;
+  const auto& wp = tour_.waypoints;
+  while (next_ < wp.size()) {
+    const Vec2 a = wp[next_ - 1], b = wp[next_];
+    const Vec2 to_b = b - pose.translation();
+    const Vec2 leg = b - a;
+    // Reached, or past the end of the leg (its projection beyond b).
+    const bool passed = leg.squaredNorm() > 1e-12 && leg.dot(to_b) < 0.0;
+    if (to_b.norm() < p_.reach_m || passed) {
+      ++next_;
+      continue;
+    }
+    const double dist = to_b.norm();
+    const double desired = std::atan2(to_b.y(), to_b.x());
+    const double err = core::wrap_angle(desired - pose.th_rad);
+    w = std::clamp(p_.k_heading * err, -p_.w_max_radps, p_.w_max_radps);
+    if (std::abs(err) > p_.turn_in_place_rad && dist > 0.15) return true;  // turn in place first
+    v = std::min(p_.v_max_mps, 0.8 * dist + 0.05) * std::max(0.0, std::cos(err));
+    return true;
+  }
+  return false;
+}
+
+UrgSimulator::UrgSimulator(const World& world, const UrgParams& params, std::uint32_t seed)
+    : world_(world), p_(params), rng_(seed) {}
+
+core::ScanGeometry UrgSimulator::geometry() const {
+  core::ScanGeometry g;
+  g.angle_min_rad = p_.first_step_from_front * p_.step_rad;
+  g.angle_step_rad = p_.step_rad;
+  g.range_min_m = p_.range_min_m;
+  g.range_max_m = p_.range_max_m;
+  g.beam_period_s = 0.0;  // the harness scans from one pose (no motion skew)
+  return g;
+}
+
+void UrgSimulator::scan(const Pose2& T_world_laser, std::int64_t stamp_ns, core::LaserScan& out) {
+  out.geometry = geometry();
+  out.beam_count = static_cast<std::uint32_t>(std::min<int>(p_.beams, static_cast<int>(core::kMaxBeams)));
+  out.stamp_ns = stamp_ns;
+  out.sequence = sequence_++;
+  const Vec2 origin = T_world_laser.translation();
+  for (std::uint32_t i = 0; i < out.beam_count; ++i) {
+    const double a = T_world_laser.th_rad + out.geometry.angle(i);
+    const auto hit = world_.ray_cast(origin, a, p_.range_max_m);
+    if (!hit) {
+      out.range_m[i] = 0.0f;
+      out.code[i] = core::kBeamNoReturn;
+      continue;
+    }
+    const double sigma = std::max(p_.noise_min_m, p_.noise_fraction * hit->range_m);
+    const double r = hit->range_m + sigma * gauss_(rng_);
+    if (r < p_.range_min_m || r > p_.range_max_m) {
+      out.range_m[i] = 0.0f;
+      out.code[i] = r > p_.range_max_m ? core::kBeamNoReturn : core::kBeamOutOfRange;
+      continue;
+    }
+    out.range_m[i] = static_cast<float>(r);
+    out.code[i] = core::kBeamValid;
+  }
+}
+
+std::unique_ptr<core::Localizer> make_localizer(const SimParams& params) {
+  return std::make_unique<core::Localizer>(params.features, params.localizer, params.map);
+}
+
+SimResult run_tour(const World& world, const Tour& tour, const SimParams& params, core::Localizer& localizer) {
+  SimResult res;
+  if (tour.waypoints.size() < 2) return res;
+  const Vec2 w0 = tour.waypoints[0], w1 = tour.waypoints[1];
+  const Pose2 start{w0.x(), w0.y(), std::atan2(w1.y() - w0.y(), w1.x() - w0.x())};
+  SimRobot robot(start, params.odometry, params.seed);
+  WaypointFollower follower(tour, params.follower);
+  UrgSimulator urg(world, params.urg, params.seed * 7919u + 17u);
+  localizer.reset(start);
+  const Pose2 T_base_laser = params.localizer.T_base_laser;
+
+  auto scan = std::make_unique<core::LaserScan>();
+  const double dt_s = static_cast<double>(params.physics_step_ns) * 1e-9;
+  const std::int64_t max_ns = static_cast<std::int64_t>(params.max_sim_s * 1e9);
+  std::int64_t now_ns = 0, next_scan_ns = 0;
+  double sq = 0.0, sq_odo = 0.0;
+  bool driving = true;
+  int steps = 0;
+  res.samples.reserve(static_cast<std::size_t>(params.max_sim_s * 1e9 / static_cast<double>(params.urg.period_ns)) + 2);
+
+  while (now_ns <= max_ns) {
+    if (now_ns >= next_scan_ns) {
+      const Pose2 truth = robot.truth(), odom = robot.odom();
+      urg.scan(truth * T_base_laser, now_ns, *scan);
+      const std::uint64_t a0 = rt::thread_allocations();
+      const auto t0 = std::chrono::steady_clock::now();
+      const core::LocalizationResult r = localizer.process(*scan, odom);
+      const auto t1 = std::chrono::steady_clock::now();
+      res.allocations_in_localizer += rt::thread_allocations() - a0;
+      SimSample s;
+      s.t_s = static_cast<double>(now_ns) * 1e-9;
+      s.truth = truth;
+      s.odom = odom;
+      s.estimate = r.T_map_base;
+      s.distance_m = robot.distance_m();
+      s.pos_err_m = (r.T_map_base.translation() - truth.translation()).norm();
+      s.heading_err_rad = std::abs(core::wrap_angle(r.T_map_base.th_rad - truth.th_rad));
+      s.odom_pos_err_m = (odom.translation() - truth.translation()).norm();
+      s.matched = r.matched;
+      s.quality = r.quality;
+      s.status = r.status;
+      s.latency_us = std::chrono::duration<double, std::micro>(t1 - t0).count();
+      if (r.status == core::LocStatus::kPredictionOnly) ++res.prediction_only;
+      sq += s.pos_err_m * s.pos_err_m;
+      sq_odo += s.odom_pos_err_m * s.odom_pos_err_m;
+      res.max_pos_err_m = std::max(res.max_pos_err_m, s.pos_err_m);
+      res.max_heading_err_deg = std::max(res.max_heading_err_deg, s.heading_err_rad * 180.0 / std::numbers::pi);
+      res.samples.push_back(s);
+      next_scan_ns += params.urg.period_ns;
+      if (!driving) break;  // one last scan at the end of the tour
+    }
+    double v = 0.0, w = 0.0;
+    driving = follower.command(robot.truth(), v, w);
+    if (driving) {
+      robot.step(v, w, dt_s);
+      if (++steps % 10 == 0 && world.disk_collides(robot.truth().translation())) res.collided = true;
+    }
+    now_ns += params.physics_step_ns;
+  }
+  res.tour_finished = !driving;
+  res.distance_m = robot.distance_m();
+  const double n = static_cast<double>(std::max<std::size_t>(res.samples.size(), 1));
+  res.ate_rmse_m = std::sqrt(sq / n);
+  res.odom_ate_rmse_m = std::sqrt(sq_odo / n);
+  if (!res.samples.empty()) {
+    res.final_pos_err_m = res.samples.back().pos_err_m;
+    res.final_heading_err_deg = res.samples.back().heading_err_rad * 180.0 / std::numbers::pi;
+  }
+  res.features = localizer.map().size();
+  return res;
+}
+
+}  // namespace splam::hil::sim

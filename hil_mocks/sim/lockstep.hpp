@@ -1,0 +1,152 @@
+#pragma once
+// The lockstep simulation harness: a P3DX (unicycle kinematics) driven through a tour's waypoints
+// in a World, odometry with systematic and random error, URG-04LX scans by ray casting from the
+// true pose, and the core Localizer fed scan by scan in the same thread: no drivers, no ptys, no
+// clock (simulated time only), so a run is exactly reproducible from its seed.
+//
+// The follower steers on the true pose (the harness tests localization, not control: the robot
+// must stay on the collision-checked tour whatever the estimate does).
+#include <cstdint>
+#include <memory>
+#include <random>
+#include <vector>
+
+#include "core/features/feature_params.hpp"
+#include "core/geometry/pose2.hpp"
+#include "core/localization/localizer.hpp"
+#include "core/map/feature_map.hpp"
+#include "core/scan/laser_scan.hpp"
+#include "hil_mocks/world/tour.hpp"
+#include "hil_mocks/world/world.hpp"
+
+namespace splam::hil::sim {
+
+/// Odometry error (the issue: at least 2% of distance and 1 deg per metre in heading, systematic
+/// plus random). Odometry reports ds * (1 + scale_error) + noise and turns dth + heading_bias * ds
+/// (+ dth * rot_scale_error) + noise.
+struct OdometryErrorParams {
+  double scale_error = 0.02;                   // systematic, fraction of distance
+  double heading_bias_rad_per_m = 0.0174533;   // systematic, 1 deg per metre
+  double rot_scale_error = 0.01;               // systematic, fraction of the turn
+  double trans_noise_m_per_sqrt_m = 0.01;      // random
+  double rot_noise_rad_per_sqrt_m = 0.0087;    // random, 0.5 deg per sqrt(metre)
+  double rot_noise_rad_per_sqrt_rad = 0.01;    // random, turning in place
+};
+
+/// The URG-04LX as the harness sees it: steps 44..725 of 1024 per turn, 1% range noise.
+struct UrgParams {
+  int beams = 682;
+  double step_rad = 2.0 * 3.14159265358979323846 / 1024.0;  // 0.3516 deg
+  int first_step_from_front = 44 - 384;                      // beam 0 at -119.5 deg
+  double range_max_m = 5.6;
+  double range_min_m = 0.02;
+  double noise_fraction = 0.01;   // sigma = noise_fraction * range
+  double noise_min_m = 0.003;
+  std::int64_t period_ns = 100'000'000;
+};
+
+struct FollowerParams {
+  double v_max_mps = 0.5;
+  double w_max_radps = 1.0;
+  double k_heading = 2.5;           // w = k * heading error
+  double turn_in_place_rad = 0.15;  // above this heading error: stop and turn
+  double reach_m = 0.03;            // waypoint reached
+  double k_cross = 1.5;             // steering toward the leg (cross-track gain, rad per m)
+};
+
+struct SimParams {
+  OdometryErrorParams odometry;
+  UrgParams urg;
+  FollowerParams follower;
+  core::FeatureParams features;
+  core::LocalizerParams localizer;
+  core::MapParams map;
+  std::int64_t physics_step_ns = 10'000'000;
+  std::uint32_t seed = 1;
+  double max_sim_s = 7200.0;  // stop even if the tour is not finished
+};
+
+/// One scan's figures.
+struct SimSample {
+  double t_s = 0.0;
+  core::Pose2 truth, odom, estimate;
+  double distance_m = 0.0;  // travelled (truth) so far
+  double pos_err_m = 0.0, heading_err_rad = 0.0;
+  double odom_pos_err_m = 0.0;
+  int matched = 0;
+  double quality = 0.0;
+  core::LocStatus status = core::LocStatus::kInitialized;
+  double latency_us = 0.0;
+};
+
+struct SimResult {
+  std::vector<SimSample> samples;
+  bool tour_finished = false;
+  bool collided = false;
+  double distance_m = 0.0;
+  double ate_rmse_m = 0.0, odom_ate_rmse_m = 0.0;
+  double max_pos_err_m = 0.0, max_heading_err_deg = 0.0;
+  double final_pos_err_m = 0.0, final_heading_err_deg = 0.0;
+  std::uint64_t prediction_only = 0;
+  std::uint64_t allocations_in_localizer = 0;  // heap allocations inside process() calls
+  int features = 0;
+};
+
+/// A simulated P3DX: true pose, odometry with error. Deterministic from its seed.
+class SimRobot {
+ public:
+  SimRobot(const core::Pose2& start, const OdometryErrorParams& params, std::uint32_t seed);
+  /// Advances the truth by the unicycle motion (v, w) over dt and the odometry by its measurement.
+  void step(double v_mps, double w_radps, double dt_s);
+  const core::Pose2& truth() const { return truth_; }
+  const core::Pose2& odom() const { return odom_; }
+  double distance_m() const { return distance_m_; }
+
+ private:
+  OdometryErrorParams p_;
+  core::Pose2 truth_, odom_;
+  double distance_m_ = 0.0;
+  std::mt19937 rng_;
+  std::normal_distribution<double> gauss_{0.0, 1.0};
+};
+
+/// Follows a tour's waypoints in order: turn in place toward the next one, then drive to it.
+class WaypointFollower {
+ public:
+  WaypointFollower(const Tour& tour, const FollowerParams& params);
+  /// The command for the robot at `pose`; false once the last waypoint is reached.
+  bool command(const core::Pose2& pose, double& v_mps, double& w_radps);
+  std::size_t next_waypoint() const { return next_; }
+
+ private:
+  const Tour& tour_;
+  FollowerParams p_;
+  std::size_t next_ = 1;
+};
+
+/// Fills a URG-04LX scan from the true laser pose by ray casting (no-return beyond range_max_m).
+class UrgSimulator {
+ public:
+  UrgSimulator(const World& world, const UrgParams& params, std::uint32_t seed);
+  /// [rt] One scan from T_world_laser, stamped stamp_ns.
+  void scan(const core::Pose2& T_world_laser, std::int64_t stamp_ns, core::LaserScan& out);
+  core::ScanGeometry geometry() const;
+
+ private:
+  const World& world_;
+  UrgParams p_;
+  std::uint64_t sequence_ = 0;
+  std::mt19937 rng_;
+  std::normal_distribution<double> gauss_{0.0, 1.0};
+};
+
+/// A localizer with the harness's parameters (laser mounted at the base centre).
+std::unique_ptr<core::Localizer> make_localizer(const SimParams& params);
+
+/// Runs the tour in lockstep: physics every physics_step_ns, a scan and a localizer step every
+/// urg.period_ns. The robot starts on the first waypoint facing the second; the localizer is reset
+/// to that true pose (the map frame is the world frame). The localizer is the caller's (its map is
+/// there to read after the run).
+SimResult run_tour(const World& world, const Tour& tour, const SimParams& params, core::Localizer& localizer);
+
+}  // namespace splam::hil::sim
