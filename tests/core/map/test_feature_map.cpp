@@ -1,0 +1,175 @@
+#include <catch2/catch.hpp>
+#include <cmath>
+#include <random>
+#include <vector>
+
+#include "core/map/feature_map.hpp"
+#include "rt/alloc_counter.hpp"
+
+using namespace splam::core;
+
+namespace {
+std::vector<Vec2> line_points(Vec2 a, Vec2 b, int n, double noise = 0.0, unsigned seed = 1) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> nd(0.0, noise > 0 ? noise : 1.0);
+  const Vec2 d = (b - a).normalized();
+  const Vec2 nrm(-d.y(), d.x());
+  std::vector<Vec2> pts;
+  for (int i = 0; i < n; ++i) {
+    Vec2 p = a + (b - a) * (static_cast<double>(i) / (n - 1));
+    if (noise > 0) p += nrm * nd(rng);
+    pts.push_back(p);
+  }
+  return pts;
+}
+std::vector<Vec2> arc_points(Vec2 c, double r, double a0, double a1, int n) {
+  std::vector<Vec2> pts;
+  for (int i = 0; i < n; ++i) {
+    const double a = a0 + (a1 - a0) * i / (n - 1);
+    pts.push_back(c + r * Vec2(std::cos(a), std::sin(a)));
+  }
+  return pts;
+}
+}  // namespace
+
+TEST_CASE("closest point on a polyline reports clamping at the ends", "[core][map]") {
+  const std::vector<Vec2> poly{{0, 0}, {1, 0}, {2, 1}};
+  auto c = closest_on_polyline(poly, {0.5, 0.3});
+  CHECK(c.at_end == 0);
+  CHECK(c.distance_m == Approx(0.3));
+  CHECK(c.s_m == Approx(0.5));
+  CHECK(c.normal.y() == Approx(1.0));
+  c = closest_on_polyline(poly, {-0.5, 0.0});
+  CHECK(c.at_end == -1);
+  c = closest_on_polyline(poly, {3.0, 2.0});
+  CHECK(c.at_end == 1);
+  CHECK(c.s_m == Approx(1.0 + std::sqrt(2.0)));
+  // The local search from a hint finds the same point.
+  const auto full = closest_on_polyline(poly, {1.6, 0.2});
+  const auto local = closest_on_polyline(poly, {1.6, 0.2}, 0);
+  CHECK(local.segment == full.segment);
+  CHECK(local.distance_m == Approx(full.distance_m));
+}
+
+TEST_CASE("a line is refined by averaging and extended without moving its old part", "[core][map]") {
+  FeatureMap map;
+  const auto first = line_points({0, 0}, {2, 0}, 80, 0.01, 1);
+  const int s = map.add_line(first, 1);
+  REQUIRE(s >= 0);
+  const MapFeature& f = map.feature(s);
+  CHECK(f.kind == MapFeatureKind::kLine);
+  CHECK(f.length_m == Approx(2.0).margin(0.03));
+  const Vec2 start = f.ends[0];
+  // Seen again from 1.5 m to 4 m: the line now runs 0 .. 4 and its start has not moved.
+  const auto second = line_points({1.5, 0}, {4, 0}, 100, 0.01, 2);
+  REQUIRE(map.update_line(s, second, 2) == MapStatus::kOk);
+  CHECK(f.ends[1].x() == Approx(4.0).margin(0.03));
+  CHECK((f.ends[0] - start).norm() < 0.01);
+  CHECK(f.observations == 2);
+  CHECK(f.curve.control_count() == 2);
+  CHECK((f.curve.front() - f.ends[0]).norm() < 1e-12);
+  // Averaging: many noisy observations bring the line onto y = 0.
+  for (int k = 0; k < 20; ++k) map.update_line(s, line_points({0, 0}, {4, 0}, 100, 0.02, 10 + k), 3 + k);
+  CHECK(std::abs(f.ends[0].y()) < 0.005);
+  CHECK(std::abs(f.ends[1].y()) < 0.005);
+  CHECK(f.uncertainty_m < 0.01);
+}
+
+TEST_CASE("a curve is extended past its end and its old part stays", "[core][map]") {
+  FeatureMap map;
+  const Vec2 c{1.0, 1.0};
+  const auto first = arc_points(c, 2.0, 0.0, 1.0, 40);
+  const int s = map.add_curve(first, 1);
+  REQUIRE(s >= 0);
+  const double len0 = map.feature(s).length_m;
+  CHECK(len0 == Approx(2.0).margin(0.01));
+  const std::vector<Vec2> old(map.polyline(s).begin(), map.polyline(s).end());
+  // Observed from 0.7 rad to 1.8 rad: it runs past the end by 0.8 rad = 1.6 m.
+  const auto obs = arc_points(c, 2.0, 0.7, 1.8, 60);
+  REQUIRE(map.update_curve(s, obs, 0.5, 2) == MapStatus::kOk);
+  const MapFeature& f = map.feature(s);
+  CHECK(f.length_m == Approx(3.6).margin(0.05));
+  // Every old vertex is still on the circle, where it was (the observation agreed with it).
+  for (const Vec2& v : old) CHECK(map.closest(s, v).distance_m < 0.002);
+  // The new end is where the observation ended.
+  const auto poly = map.polyline(s);
+  CHECK((poly.back() - obs.back()).norm() < 0.01);
+  CHECK((poly.front() - first.front()).norm() < 0.001);
+  // The exported spline follows the polyline.
+  for (double u = 0.05; u < 1.0; u += 0.1) CHECK(map.closest(s, f.curve.eval(u)).distance_m < 0.02);
+}
+
+TEST_CASE("the spatial index finds exactly the features near a box", "[core][map]") {
+  MapParams p;
+  p.capacity = 3000;
+  FeatureMap map(p);
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> U(-50.0, 50.0), A(0.0, 6.283), L(0.3, 6.0);
+  for (int i = 0; i < 2500; ++i) {
+    const Vec2 a(U(rng), U(rng));
+    const double th = A(rng), len = L(rng);
+    const Vec2 b = a + len * Vec2(std::cos(th), std::sin(th));
+    REQUIRE(map.add_line(line_points(a, b, 10), 1) >= 0);
+  }
+  std::vector<int> out(4000);
+  for (int q = 0; q < 50; ++q) {
+    const Vec2 lo(U(rng), U(rng));
+    const Vec2 hi = lo + Vec2(3.0, 2.0);
+    const int n = map.query_box(lo, hi, out);
+    std::vector<bool> found(p.capacity, false);
+    for (int i = 0; i < n; ++i) found[out[i]] = true;
+    // Every feature passing through the box is found (the index may add near misses, never misses).
+    for (int s = 0; s < map.slot_count(); ++s) {
+      const MapFeature& f = map.feature(s);
+      if (!f.alive) continue;
+      bool inside = false;
+      for (int k = 0; k <= 100 && !inside; ++k) {
+        const Vec2 pt = f.ends[0] + (f.ends[1] - f.ends[0]) * (k / 100.0);
+        inside = pt.x() >= lo.x() && pt.x() <= hi.x() && pt.y() >= lo.y() && pt.y() <= hi.y();
+      }
+      if (inside) CHECK(found[s]);
+    }
+    CHECK(n < 200);  // and stays local
+  }
+}
+
+TEST_CASE("a full map refuses, counts, and reuses freed slots", "[core][map]") {
+  MapParams p;
+  p.capacity = 3;
+  p.curve_capacity = 1;
+  FeatureMap map(p);
+  std::vector<std::vector<Vec2>> lines;
+  for (int i = 0; i < 6; ++i) lines.push_back(line_points({0, double(i)}, {1, double(i)}, 5));
+  const auto arc = arc_points({0, 0}, 1.0, 0.0, 1.0, 10);
+  splam::rt::AllocationScope scope;
+  int ok = 0;
+  MapStatus st = MapStatus::kOk;
+  for (int i = 0; i < 5; ++i) ok += map.add_line(lines[i], 1, &st) >= 0;
+  CHECK(ok == 3);
+  CHECK(st == MapStatus::kFull);
+  CHECK(map.refused() == 2);
+  CHECK(map.full());
+  CHECK(map.size() == 3);
+  map.remove(1);
+  CHECK(map.size() == 2);
+  const int s = map.add_curve(arc, 2);
+  CHECK(s == 1);
+  CHECK(map.feature(s).id == 3);  // ids are never reused
+  CHECK(map.add_line(lines[5], 2) < 0);
+  CHECK(scope.count() == 0);
+}
+
+TEST_CASE("merging two overlapping lines keeps one with both extents", "[core][map]") {
+  FeatureMap map;
+  const int a = map.add_line(line_points({0, 0}, {3, 0}, 50), 1);
+  const int b = map.add_line(line_points({2, 0.01}, {5, 0.01}, 50), 1);
+  map.merge(a, b);
+  CHECK(map.size() == 1);
+  CHECK_FALSE(map.feature(b).alive);
+  const MapFeature& f = map.feature(a);
+  CHECK(f.length_m == Approx(5.0).margin(0.02));
+  CHECK(f.observations == 2);
+  std::vector<int> out(16);
+  CHECK(map.query_box({4.5, -0.5}, {4.6, 0.5}, out) == 1);
+  CHECK(out[0] == a);
+}
