@@ -1,0 +1,435 @@
+// Hardware-in-the-loop over pseudo-terminals: the real ArcosClient (termios SerialPort) against the
+// emulated P3DX on a pty, in lockstep on simulated time (the emulator runs faster than real time
+// and every timing figure is exact): connect, square, 20 m past the counter wrap, watchdog,
+// command timeout, bumper, unplug/replug, an already-open robot, clean shutdown.
+#include <catch2/catch.hpp>
+
+#include <poll.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <cmath>
+#include <filesystem>
+#include <functional>
+#include <string>
+
+#include "drivers/arcos/arcos_client.hpp"
+#include "hil_mocks/p3dx/p3dx_emulator.hpp"
+#include "hil_mocks/p3dx/p3dx_pty_server.hpp"
+#include "hil_world_fixtures.hpp"
+
+using namespace splam;
+using namespace splam::hil::p3dx;
+namespace arcos = splam::drivers::arcos;
+
+namespace {
+
+constexpr TimeNs kMs = 1'000'000;
+
+void wait_readable(int fd, int timeout_ms) {
+  if (fd < 0) return;
+  pollfd p{fd, POLLIN, 0};
+  ::poll(&p, 1, timeout_ms);
+}
+
+std::string unique_link() {
+  static std::atomic<int> n{0};
+  return (std::filesystem::temp_directory_path() /
+          ("splam-p3dx-" + std::to_string(::getpid()) + "-" + std::to_string(n++))).string();
+}
+
+struct Rig {
+  hil::World world;
+  P3dxEmulator emu;
+  P3dxPtyServer server;
+  arcos::ArcosClient client;
+  std::string link = unique_link();
+  TimeNs now = 0;
+  std::uint32_t events = 0;  // accumulated client events
+  bool client_steps = true;
+
+  Rig(P3dxParams ep, arcos::ArcosParams cp, std::string_view world_json = hil::test::kHall30m)
+      : world(hil::World::load_string(world_json, "test-world")), emu(world, ep), server(emu) {
+    std::string err;
+    REQUIRE(server.open(&err));
+    REQUIRE(server.link_to(link, &err));
+    cp.port = link;
+    REQUIRE(client.configure(cp, &err) == arcos::ArcosStatus::kOk);
+    server.pump(now);
+    REQUIRE(client.activate(now, &err) == arcos::ArcosStatus::kOk);
+    wait_readable(server.master_fd(), 100);
+  }
+  ~Rig() { std::filesystem::remove(link); }
+
+  // One 10 ms lockstep tick; waits for the bytes each side wrote to reach the other.
+  void tick(TimeNs dt_ms = 10) {
+    now += dt_ms * kMs;
+    if (server.is_open() && server.pump(now) > 0) wait_readable(client.port_fd(), 100);
+    if (!client_steps) return;
+    const std::uint64_t tx = client.stats().bytes_tx;
+    client.step(now);
+    events |= client.take_events();
+    if (client.stats().bytes_tx != tx && server.is_open()) wait_readable(server.master_fd(), 100);
+  }
+  bool run_until(const std::function<bool()>& done, TimeNs max_ms) {
+    const TimeNs end = now + max_ms * kMs;
+    while (now < end) {
+      tick();
+      if (done()) return true;
+    }
+    return false;
+  }
+  void run_ms(TimeNs ms) {
+    const TimeNs end = now + ms * kMs;
+    while (now < end) tick();
+  }
+  bool connect() {
+    return run_until([&] { return client.state() == arcos::ClientState::kActive && client.robot().motors_enabled; }, 3000);
+  }
+};
+
+arcos::ArcosParams client_params() {
+  arcos::ArcosParams p;
+  p.baud = 9600;
+  p.max_vel_mps = 1.5;
+  p.max_rotvel_dps = 60.0;
+  return p;
+}
+
+double heading_diff(double a, double b) { return core::wrap_angle(a - b); }
+
+}  // namespace
+
+TEST_CASE("p3dx hil: connect over a pty, identity, factors, motors enabled, sonar", "[hil][p3dx]") {
+  Rig rig({}, client_params());
+  REQUIRE(rig.connect());
+  CHECK(rig.client.identity().robot_class == "Pioneer");
+  CHECK(rig.client.identity().subclass == "p3dx-sh");
+  CHECK(rig.client.factors().dist_conv_mm == 1.0);
+  CHECK((rig.events & arcos::kEventConnected) != 0);
+  rig.run_ms(300);
+  REQUIRE(rig.client.config_packet().has_value());
+  CHECK(rig.client.config_packet()->subtype == "p3dx-sh");
+  const auto& r = rig.client.robot();
+  CHECK(r.battery_v == Approx(13.0));
+  CHECK(r.sonar_count == 16);
+  // Sonar 4 looks 10 deg right of forward: the far wall of the hall, about 28 m, beyond 5 m range.
+  CHECK(r.sonar_range_m[4] == Approx(5.0));
+  // Sonar 0 looks left (+90 deg): the wall at y = 5 from y = 1.5 + 0.136.
+  CHECK(r.sonar_range_m[0] == Approx(5.0 - 1.5 - 0.136).margin(0.002));
+  CHECK(rig.client.stats().bad_checksums == 0);
+  CHECK(rig.client.stats().sips >= 3);
+}
+
+TEST_CASE("p3dx hil: 2 m square, odometry exact to the counters, truth within the noise", "[hil][p3dx]") {
+  P3dxParams ep;
+  ep.left_wheel_error = 0.002;
+  ep.right_wheel_error = -0.001;
+  ep.wheelbase_error = 0.003;
+  ep.noise_m_per_sqrt_m = 0.002;
+  ep.noise_rad_per_sqrt_rad = 0.005;
+  ep.seed = 7;
+  Rig rig(ep, client_params());
+  REQUIRE(rig.connect());
+  for (int side = 0; side < 4; ++side) {
+    const core::Pose2 s0 = rig.client.robot().odom;
+    REQUIRE(rig.run_until([&] {
+      const core::Pose2 p = rig.client.robot().odom;
+      const double d = std::hypot(p.x_m - s0.x_m, p.y_m - s0.y_m);
+      rig.client.set_velocity(d < 1.85 ? 0.4 : 0.1, 0.0, rig.now);
+      return d >= 2.0;
+    }, 20000));
+    rig.client.set_velocity(0.0, 0.0, rig.now);
+    rig.run_ms(1500);
+    const double th0 = s0.th_rad;
+    REQUIRE(rig.run_until([&] {
+      const double turned = heading_diff(rig.client.robot().odom.th_rad, th0);
+      rig.client.set_velocity(0.0, turned < 1.4 ? 0.5 : 0.1, rig.now);
+      return turned >= std::numbers::pi / 2;
+    }, 20000));
+    rig.client.set_velocity(0.0, 0.0, rig.now);
+    rig.run_ms(1500);
+  }
+  rig.run_ms(500);  // at rest: the last SIP holds the emulator's final odometry
+  const auto t = rig.emu.telemetry();
+  const core::Pose2 odo = rig.client.robot().odom;
+  // The client's odometry is the emulator's to the counter resolution (1 mm, 2 pi / 4096).
+  CHECK(std::abs(odo.x_m - t.odom_pose_mm.x_m * 1e-3) <= 0.0005 + 1e-9);
+  CHECK(std::abs(odo.y_m - t.odom_pose_mm.y_m * 1e-3) <= 0.0005 + 1e-9);
+  CHECK(std::abs(heading_diff(odo.th_rad, t.odom_pose_mm.th_rad)) <= 0.5 * 0.001534 + 1e-9);
+  // Back near the start in odometry (the square is closed to the stopping tolerance).
+  CHECK(std::hypot(odo.x_m, odo.y_m) < 0.25);
+  // Truth vs odometry: differs (the errors are in effect) but within what the configured errors
+  // allow over D = 8 m and 2 pi of turning: heading from the wheel mismatch over the distance and
+  // the wheelbase error over the turns, plus 3 sigma of the random parts; position from the
+  // heading error over half the distance.
+  const core::Pose2 truth = core::between(hil::test::kHallStart, t.true_pose);
+  const double pos_err = std::hypot(truth.x_m - odo.x_m, truth.y_m - odo.y_m);
+  const double th_err = std::abs(heading_diff(truth.th_rad, odo.th_rad));
+  const double D = 8.0, turn = 2.0 * std::numbers::pi, B = ep.wheelbase_m;
+  const double th_bound =
+      std::abs(ep.right_wheel_error - ep.left_wheel_error) * D / B +
+      std::abs(0.5 * (ep.right_wheel_error + ep.left_wheel_error) - ep.wheelbase_error) * turn +
+      3.0 * (ep.noise_rad_per_sqrt_rad * std::sqrt(turn) + std::sqrt(2.0) * ep.noise_m_per_sqrt_m * std::sqrt(D) / B);
+  const double pos_bound = th_bound * D / 2.0 + 3.0 * ep.noise_m_per_sqrt_m * std::sqrt(D) +
+                           0.5 * std::abs(ep.right_wheel_error + ep.left_wheel_error) * D;
+  CHECK(pos_err > 1e-3);
+  CHECK(th_err > 1e-3);
+  CHECK(pos_err < pos_bound);
+  CHECK(th_err < th_bound);
+  // Without any error, truth and odometry agree closely (checked in the 20 m test).
+  INFO("pos_err " << pos_err << " (bound " << pos_bound << "), th_err " << th_err << " (bound " << th_bound << ")");
+}
+
+TEST_CASE("p3dx hil: 20 m straight as a p3dx past the 15.9 m counter wrap keeps a continuous pose", "[hil][p3dx]") {
+  P3dxParams ep;
+  REQUIRE(P3dxParams::for_subclass("p3dx", ep));
+  ep.accel_mmps2 = 500.0;
+  Rig rig(ep, client_params());
+  REQUIRE(rig.connect());
+  CHECK(rig.client.factors().dist_conv_mm == 0.485);
+  double prev_x = rig.client.robot().odom.x_m;
+  std::uint64_t prev_sips = rig.client.stats().sips;
+  double max_step = 0.0;
+  bool jump = false;
+  bool wrapped = false;
+  std::uint16_t prev_raw = 0;
+  REQUIRE(rig.run_until([&] {
+    // 1.5 m/s: 150 mm per SIP, beyond p2os's 100 mm "tainted" limit: none may be dropped.
+    rig.client.set_velocity(rig.client.robot().odom.x_m < 19.5 ? 1.5 : 0.3, 0.0, rig.now);
+    if (rig.client.stats().sips != prev_sips) {
+      const double x = rig.client.robot().odom.x_m;
+      const double step = x - prev_x;
+      max_step = std::max(max_step, step);
+      if (step < -1e-9 || step > 0.2) jump = true;
+      prev_x = x;
+      prev_sips = rig.client.stats().sips;
+      const std::uint16_t raw = rig.emu.telemetry().xpos_raw;
+      if (raw < prev_raw) wrapped = true;
+      prev_raw = raw;
+    }
+    return rig.client.robot().odom.x_m >= 20.0;
+  }, 40000));
+  rig.client.set_velocity(0.0, 0.0, rig.now);
+  rig.run_ms(2000);
+  CHECK(wrapped);
+  CHECK_FALSE(jump);
+  CHECK(max_step > 0.14);  // the 1.5 m/s steps were kept whole
+  const auto t = rig.emu.telemetry();
+  const core::Pose2 odo = rig.client.robot().odom;
+  CHECK(odo.x_m > 20.0);
+  CHECK(std::abs(odo.x_m - t.odom_pose_mm.x_m * 1e-3) <= 0.5 * 0.485e-3 + 1e-9);
+  CHECK(std::abs(odo.y_m) < 1e-6);
+  // No error configured: truth agrees with odometry.
+  CHECK(t.true_pose.x_m - hil::test::kHallStart.x_m == Approx(odo.x_m).margin(0.001));
+}
+
+TEST_CASE("p3dx hil: robot watchdog stops the robot 2 s after the client's last packet", "[hil][p3dx]") {
+  Rig rig({}, client_params());
+  REQUIRE(rig.connect());
+  REQUIRE(rig.run_until([&] {
+    rig.client.set_velocity(0.3, 0.0, rig.now);
+    return rig.emu.telemetry().v_mmps >= 300.0;
+  }, 5000));
+  // The daemon "dies": nothing is sent any more. The emulator keeps running.
+  rig.client_steps = false;
+  const TimeNs last_packet = rig.emu.telemetry().last_packet_ns;
+  REQUIRE(rig.run_until([&] { return rig.emu.telemetry().v_mmps == 0.0; }, 5000));
+  const TimeNs stop_after = rig.now - last_packet;
+  CHECK(rig.emu.telemetry().watchdog_tripped);
+  CHECK(stop_after > 2000 * kMs);
+  CHECK(stop_after <= 2500 * kMs);
+}
+
+TEST_CASE("p3dx hil: a silent planner is stopped by the command timeout, keep-alives continue", "[hil][p3dx]") {
+  Rig rig({}, client_params());
+  REQUIRE(rig.connect());
+  rig.run_ms(200);
+  rig.client.set_velocity(0.3, 0.2, rig.now);  // one command, never refreshed
+  const TimeNs cmd_at = rig.now;
+  REQUIRE(rig.run_until([&] { return rig.client.sent_v_mps() == 0.0 && rig.now > cmd_at + 100 * kMs; }, 2000));
+  const TimeNs stop_sent_after = rig.now - cmd_at;
+  CHECK(stop_sent_after > 600 * kMs);
+  CHECK(stop_sent_after <= 620 * kMs);
+  CHECK((rig.events & arcos::kEventCmdTimeout) != 0);
+  REQUIRE(rig.run_until([&] { return rig.emu.telemetry().v_mmps == 0.0 && rig.emu.telemetry().w_dps == 0.0; }, 3000));
+  rig.run_ms(3000);  // PULSEs keep the robot's watchdog fed while the daemon lives
+  CHECK_FALSE(rig.emu.telemetry().watchdog_tripped);
+  CHECK(rig.client.state() == arcos::ClientState::kActive);
+  CHECK(rig.client.stats().pulses_tx >= 8);
+}
+
+TEST_CASE("p3dx hil: a bumper hit stops the robot at once and is reported", "[hil][p3dx]") {
+  Rig rig({}, client_params(), hil::test::kSmallRoom);
+  REQUIRE(rig.connect());
+  REQUIRE(rig.run_until([&] {
+    rig.client.set_velocity(0.5, 0.0, rig.now);  // the planner insists
+    return (rig.events & arcos::kEventBumper) != 0;
+  }, 15000));
+  rig.run_ms(300);
+  CHECK(rig.client.robot().front_bumpers != 0);
+  CHECK(rig.client.sent_v_mps() <= 0.0);
+  CHECK(rig.emu.telemetry().v_mmps == 0.0);
+  CHECK(rig.emu.telemetry().true_pose.x_m > 4.0 - hil::kRobotRadius_m - 0.03);
+  // Backing away is allowed.
+  rig.run_until([&] {
+    rig.client.set_velocity(-0.2, 0.0, rig.now);
+    return rig.client.robot().front_bumpers == 0 && rig.emu.telemetry().v_mmps < -100.0;
+  }, 5000);
+  CHECK(rig.client.robot().front_bumpers == 0);
+  CHECK(rig.emu.telemetry().v_mmps < 0.0);
+}
+
+TEST_CASE("p3dx hil: unplug and replug at the same path reconnects with continuous odometry", "[hil][p3dx]") {
+  Rig rig({}, client_params());
+  REQUIRE(rig.connect());
+  REQUIRE(rig.run_until([&] {
+    rig.client.set_velocity(0.3, 0.0, rig.now);
+    return rig.client.robot().odom.x_m > 0.5;
+  }, 10000));
+  rig.client.set_velocity(0.0, 0.0, rig.now);
+  rig.run_ms(1500);
+  const core::Pose2 before = rig.client.robot().odom;
+  // Unplug: the pty goes away.
+  rig.server.close();
+  const TimeNs unplug_at = rig.now;
+  REQUIRE(rig.run_until([&] { return rig.client.state() == arcos::ClientState::kLinkLost; }, 1000));
+  CHECK(rig.now - unplug_at <= 500 * kMs);
+  CHECK((rig.events & arcos::kEventLinkLost) != 0);
+  rig.run_ms(1000);
+  // Replug: a new pty, the symlink moved to it; the controller was power-cycled (counters at 0).
+  rig.emu.reset_controller();
+  std::string err;
+  REQUIRE(rig.server.open(&err));
+  REQUIRE(rig.server.link_to(rig.link, &err));
+  const TimeNs replug_at = rig.now;
+  REQUIRE(rig.connect());
+  CHECK(rig.client.stats().reconnects == 1);
+  CHECK(rig.now - replug_at <= 1000 * kMs);
+  CHECK((rig.events & arcos::kEventReconnected) != 0);
+  CHECK((rig.events & arcos::kEventOdomGap) != 0);
+  rig.run_ms(300);
+  const core::Pose2 after = rig.client.robot().odom;
+  CHECK(after.x_m == Approx(before.x_m).margin(1e-6));
+  CHECK(after.y_m == Approx(before.y_m).margin(1e-6));
+  // And it drives on from there.
+  REQUIRE(rig.run_until([&] {
+    rig.client.set_velocity(0.3, 0.0, rig.now);
+    return rig.client.robot().odom.x_m > before.x_m + 0.3;
+  }, 10000));
+}
+
+TEST_CASE("p3dx hil: silent link (no SIPs) is detected within 500 ms", "[hil][p3dx]") {
+  Rig rig({}, client_params());
+  REQUIRE(rig.connect());
+  rig.run_ms(500);
+  // The robot stops answering (cable cut without a hang-up): the emulator is no longer pumped.
+  const TimeNs last_sip = rig.client.stats().last_sip_ns;
+  const TimeNs end = rig.now + 2000 * kMs;
+  while (rig.now < end && rig.client.state() == arcos::ClientState::kActive) {
+    rig.now += 10 * kMs;
+    rig.client.step(rig.now);
+    rig.events |= rig.client.take_events();
+  }
+  REQUIRE(rig.client.state() == arcos::ClientState::kLinkLost);
+  CHECK(rig.client.stats().link_lost_at_ns - last_sip <= 500 * kMs);
+  CHECK(rig.client.stats().link_lost_at_ns - last_sip > 300 * kMs);
+  // It comes back by itself once the robot answers again.
+  REQUIRE(rig.connect());
+  CHECK(rig.client.stats().reconnects == 1);
+}
+
+TEST_CASE("p3dx hil: a robot left open by a dead client is closed and reconnected", "[hil][p3dx]") {
+  hil::World world = hil::World::load_string(hil::test::kHall30m, "hall");
+  P3dxEmulator emu(world, {});
+  P3dxPtyServer server(emu);
+  std::string err;
+  REQUIRE(server.open(&err));
+  TimeNs now = 0;
+  for (int round = 0; round < 2; ++round) {
+    arcos::ArcosClient c;
+    arcos::ArcosParams p = client_params();
+    p.port = server.slave_path();
+    REQUIRE(c.configure(p, &err) == arcos::ArcosStatus::kOk);
+    REQUIRE(c.activate(now, &err) == arcos::ArcosStatus::kOk);
+    bool ok = false;
+    for (int i = 0; i < 400 && !ok; ++i) {
+      now += 10 * kMs;
+      if (server.pump(now) > 0) wait_readable(c.port_fd(), 100);
+      c.step(now);
+      wait_readable(server.master_fd(), 5);
+      ok = c.state() == arcos::ClientState::kActive;
+    }
+    REQUIRE(ok);
+    CHECK(emu.telemetry().open);
+    if (round == 1) CHECK(c.stats().handshake_restarts >= 1);  // saw SIPs, sent CLOSE, restarted
+    // Round 0 ends without deactivate(): the robot stays open and streaming.
+  }
+}
+
+TEST_CASE("p3dx hil: clean shutdown stops, disables the motors and closes", "[hil][p3dx]") {
+  Rig rig({}, client_params());
+  REQUIRE(rig.connect());
+  REQUIRE(rig.run_until([&] {
+    rig.client.set_velocity(0.3, 0.0, rig.now);
+    return rig.emu.telemetry().v_mmps > 100.0;
+  }, 5000));
+  CHECK(rig.client.deactivate(rig.now) == arcos::ArcosStatus::kOk);
+  CHECK(rig.client.state() == arcos::ClientState::kInactive);
+  wait_readable(rig.server.master_fd(), 100);
+  rig.client_steps = false;
+  rig.run_ms(100);
+  const auto t = rig.emu.telemetry();
+  CHECK_FALSE(t.open);
+  CHECK_FALSE(t.motors_enabled);
+  CHECK(t.v_mmps == 0.0);
+  const std::uint64_t sips = t.sips_sent;
+  rig.run_ms(500);
+  CHECK(rig.emu.telemetry().sips_sent == sips);  // CLOSE stopped the stream
+}
+
+TEST_CASE("p3dx hil: velocity commands are clamped, VEL2 mode drives the wheels", "[hil][p3dx]") {
+  arcos::ArcosParams cp = client_params();
+  cp.max_vel_mps = 0.4;
+  cp.max_rotvel_dps = 30.0;
+  cp.use_vel2 = true;
+  Rig rig({}, cp);
+  REQUIRE(rig.connect());
+  rig.client.set_velocity(5.0, 3.0, rig.now);
+  rig.tick();
+  CHECK(rig.client.sent_v_mps() == Approx(0.4));
+  CHECK(rig.client.sent_w_radps() == Approx(30.0 * std::numbers::pi / 180.0));
+  rig.client.set_velocity(-5.0, -3.0, rig.now);
+  rig.tick();
+  CHECK(rig.client.sent_v_mps() == Approx(-0.4));
+  REQUIRE(rig.run_until([&] {
+    rig.client.set_velocity(0.4, 0.0, rig.now);
+    return rig.emu.telemetry().v_mmps >= 400.0;
+  }, 5000));
+  rig.run_ms(500);
+  CHECK(rig.client.robot().v_mps == Approx(0.4).margin(0.001));
+  CHECK(rig.client.robot().left_mps == Approx(0.4).margin(0.001));
+}
+
+TEST_CASE("p3dx hil: bad parameters are refused with the key named", "[hil][p3dx]") {
+  arcos::ArcosClient c;
+  arcos::ArcosParams p;
+  std::string err;
+  p.pulse_period_ms = 900;
+  CHECK(c.configure(p, &err) == arcos::ArcosStatus::kBadParams);
+  CHECK(err.find("pulse_period_ms") != std::string::npos);
+  p = {};
+  p.subclass = "box";
+  CHECK(c.configure(p, &err) == arcos::ArcosStatus::kBadParams);
+  CHECK(err.find("subclass") != std::string::npos);
+  p = {};
+  p.baud = 12345;
+  CHECK(c.configure(p, &err) == arcos::ArcosStatus::kBadParams);
+  CHECK(c.state() == arcos::ClientState::kUnconfigured);
+  p = {};
+  p.port = "/nonexistent/ttyUSB9";
+  REQUIRE(c.configure(p, &err) == arcos::ArcosStatus::kOk);
+  CHECK(c.activate(0, &err) == arcos::ArcosStatus::kPortError);
+  CHECK(err.find("/nonexistent/ttyUSB9") != std::string::npos);
+  CHECK(c.state() == arcos::ClientState::kConnecting);  // keeps trying
+}
