@@ -1,0 +1,116 @@
+// p3dx-sim: an emulated Pioneer P3DX (ARCOS server) on a pseudo-terminal, for any ARCOS client
+// (splamd, ARIA's demos, ...). Prints the device path alone on the first line of standard output
+// (flushed), then runs in real time until SIGTERM or SIGINT.
+//
+//   p3dx-sim [--world FILE] [--subclass p3dx|p3dx-sh] [--link PATH] [--tcp PORT]
+//
+// --link makes PATH a symlink to the pty (a stable name, like a udev rule would give).
+// --tcp is not implemented yet: it is refused with a message rather than silently ignored.
+#include <csignal>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <chrono>
+#include <exception>
+#include <optional>
+#include <string>
+#include <thread>
+
+#include "firmware_host/common/paths.hpp"
+#include "hil_mocks/p3dx/p3dx_emulator.hpp"
+#include "hil_mocks/p3dx/p3dx_pty_server.hpp"
+#include "hil_mocks/world/world.hpp"
+#include "rt/clock.hpp"
+
+namespace {
+
+volatile std::sig_atomic_t g_stop = 0;
+void on_signal(int) { g_stop = 1; }
+
+int usage(const char* why) {
+  std::fprintf(stderr, "p3dx-sim: %s\nusage: p3dx-sim [--world FILE] [--subclass p3dx|p3dx-sh] [--link PATH]\n", why);
+  return 2;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  using namespace splam;
+  std::string world_path, subclass = "p3dx-sh", link;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    auto value = [&]() -> const char* { return i + 1 < argc ? argv[++i] : nullptr; };
+    if (a == "--world") {
+      const char* v = value();
+      if (!v) return usage("--world needs a file");
+      world_path = v;
+    } else if (a == "--subclass") {
+      const char* v = value();
+      if (!v) return usage("--subclass needs p3dx or p3dx-sh");
+      subclass = v;
+    } else if (a == "--link") {
+      const char* v = value();
+      if (!v) return usage("--link needs a path");
+      link = v;
+    } else if (a == "--tcp") {
+      return usage("--tcp is not supported by this build (pty only)");
+    } else if (a == "-h" || a == "--help") {
+      usage("an emulated P3DX on a pty");
+      return 0;
+    } else {
+      return usage(("unknown argument '" + a + "'").c_str());
+    }
+  }
+  hil::p3dx::P3dxParams params;
+  if (!hil::p3dx::P3dxParams::for_subclass(subclass, params)) {
+    return usage(("unknown subclass '" + subclass + "' (p3dx or p3dx-sh)").c_str());
+  }
+  if (world_path.empty()) world_path = host::config_path("worlds/corridors.json").string();
+
+  std::optional<hil::World> world;
+  try {
+    world.emplace(hil::World::load_file(world_path));
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "p3dx-sim: %s\n", e.what());
+    return 1;
+  }
+
+  struct sigaction sa {};
+  sa.sa_handler = on_signal;
+  sigemptyset(&sa.sa_mask);
+  sigaction(SIGTERM, &sa, nullptr);
+  sigaction(SIGINT, &sa, nullptr);
+  std::signal(SIGPIPE, SIG_IGN);
+
+  hil::p3dx::P3dxEmulator emu(*world, params);
+  hil::p3dx::P3dxPtyServer server(emu);
+  std::string err;
+  if (!server.open(&err)) {
+    std::fprintf(stderr, "p3dx-sim: %s\n", err.c_str());
+    return 1;
+  }
+  if (!link.empty() && !server.link_to(link, &err)) {
+    std::fprintf(stderr, "p3dx-sim: %s\n", err.c_str());
+    return 1;
+  }
+  std::printf("%s\n", server.slave_path().c_str());
+  std::fflush(stdout);
+  const core::Pose2 s = world->start();
+  std::fprintf(stderr, "p3dx-sim: %s (%s) in world '%s' at (%.3f, %.3f, %.3f)%s%s\n",
+               server.slave_path().c_str(), subclass.c_str(), world->name().c_str(), s.x_m, s.y_m,
+               s.th_rad, link.empty() ? "" : ", link ", link.c_str());
+
+  rt::MonotonicClock clock;
+  hil::p3dx::P3dxRealtimeRunner runner(server, clock);
+  runner.start();
+  while (!g_stop) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  runner.stop();
+  const auto t = emu.telemetry();
+  std::fprintf(stderr, "p3dx-sim: stopping: %llu SIPs sent, %llu commands, %llu bad checksums; true pose (%.3f, %.3f, %.3f)\n",
+               static_cast<unsigned long long>(t.sips_sent), static_cast<unsigned long long>(t.commands),
+               static_cast<unsigned long long>(t.bad_checksums), t.true_pose.x_m, t.true_pose.y_m,
+               t.true_pose.th_rad);
+  server.close();
+  if (!link.empty()) std::remove(link.c_str());
+  return 0;
+}
