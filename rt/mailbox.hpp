@@ -1,7 +1,7 @@
 #pragma once
 // Latest-value hand-over between threads without a lock (a seqlock): poses, commands, states.
 // The writer never waits for readers; a reader retries while a write is in progress and so never
-// sees a torn value. The payload is held as relaxed atomic words, which keeps the seqlock free of
+// sees a torn value. The payload is held as atomic words, which keeps the seqlock free of
 // data races in the C++ memory model (and clean under ThreadSanitizer).
 //
 // One writer is the intended use; concurrent writers are serialised by a CAS on the sequence.
@@ -35,8 +35,9 @@ class Mailbox {
         break;
       s = seq_.load(std::memory_order_relaxed);
     }
-    std::atomic_thread_fence(std::memory_order_release);
-    for (std::size_t i = 0; i < kWords; ++i) data_[i].store(words[i], std::memory_order_relaxed);
+    // Release stores: a reader that sees any of these words also sees the odd sequence above
+    // (and retries). No standalone fences: ThreadSanitizer cannot model them.
+    for (std::size_t i = 0; i < kWords; ++i) data_[i].store(words[i], std::memory_order_release);
     seq_.store(s + 2, std::memory_order_release);
   }
 
@@ -67,8 +68,8 @@ class Mailbox {
       const std::uint64_t s1 = seq_.load(std::memory_order_acquire);
       if (s1 == 0) return false;
       if (s1 & 1u) continue;  // a write is in progress
-      for (std::size_t i = 0; i < kWords; ++i) words[i] = data_[i].load(std::memory_order_relaxed);
-      std::atomic_thread_fence(std::memory_order_acquire);
+      // Acquire loads keep the second sequence read below after them.
+      for (std::size_t i = 0; i < kWords; ++i) words[i] = data_[i].load(std::memory_order_acquire);
       if (seq_.load(std::memory_order_relaxed) == s1) {
         std::memcpy(static_cast<void*>(&out), words.data(), sizeof(T));
         version = s1 / 2;
