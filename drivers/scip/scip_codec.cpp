@@ -466,10 +466,7 @@ std::size_t decode_scan_values(const Reply& reply, std::span<std::uint32_t> out)
   return (k == 0 && count == want) ? count : 0;
 }
 
-void ReplyParser::reset() {
-  len_ = 0;
-  counters_ = {};
-}
+void ReplyParser::reset() { len_ = 0; }
 
 bool ReplyParser::finish_block(Reply* reply) {
   const std::string_view block(buf_.data(), len_);

@@ -161,6 +161,7 @@ class ReplyParser {
   /// input ends. Returns the number of bytes consumed; call again with the rest. The reply stays
   /// valid until the next call.
   std::size_t push(std::span<const char> bytes, Reply* reply, bool* got_reply);
+  /// Forgets any unfinished reply (the counters stay).
   void reset();
   const Counters& counters() const { return counters_; }
   /// Bytes of an unfinished reply held.
