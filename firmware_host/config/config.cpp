@@ -15,6 +15,7 @@ void read_into(TableReader& root, std::string_view name, Section& out) {
 SplamConfig read_all(const toml::table& doc, const std::string& name) {
   SplamConfig c;
   TableReader root(doc, name, "");
+  read_into(root, "arcos", c.arcos);
   read_into(root, "log", c.log);
   read_into(root, "rt", c.rt);
   read_into(root, "serial", c.serial);

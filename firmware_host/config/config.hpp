@@ -8,6 +8,7 @@
 #include <string>
 #include <string_view>
 
+#include "drivers/arcos/arcos_params.hpp"
 #include "drivers/serial/serial_config.hpp"
 #include "firmware_host/config/toml_reader.hpp"
 #include "rt/log_config.hpp"
@@ -16,14 +17,19 @@
 namespace splam::host {
 
 struct SplamConfig {
+  drivers::arcos::ArcosParams arcos;  // [arcos] (port/baud from [serial.arcos])
   rt::LogConfig log;              // [log]
   rt::RtConfig rt;                // [rt]
   drivers::SerialConfig serial;   // [serial]
 };
 
+void read_section(TableReader& t, drivers::arcos::ArcosParams& out);  // section_arcos.cpp
 void read_section(TableReader& t, rt::LogConfig& out);          // section_log.cpp
 void read_section(TableReader& t, rt::RtConfig& out);           // section_rt.cpp
 void read_section(TableReader& t, drivers::SerialConfig& out);  // section_serial.cpp
+
+/// The ARCOS driver's parameters: [arcos] plus the device of [serial.arcos].
+drivers::arcos::ArcosParams arcos_params(const SplamConfig& c);  // section_arcos.cpp
 
 /// Loads and validates a config file; throws ConfigError naming file, line and key.
 SplamConfig load_config(const std::filesystem::path& file);

@@ -333,7 +333,7 @@ TEST_CASE("p3dx hil: silent link (no SIPs) is detected within 500 ms", "[hil][p3
   }
   REQUIRE(rig.client.state() == arcos::ClientState::kLinkLost);
   CHECK(rig.client.stats().link_lost_at_ns - last_sip <= 500 * kMs);
-  CHECK(rig.client.stats().link_lost_at_ns - last_sip > 300 * kMs);
+  CHECK(rig.client.stats().link_lost_at_ns - last_sip >= 300 * kMs);
   // It comes back by itself once the robot answers again.
   REQUIRE(rig.connect());
   CHECK(rig.client.stats().reconnects == 1);

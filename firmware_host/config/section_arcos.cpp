@@ -1,0 +1,36 @@
+// [arcos]: the P3DX base driver (drivers/arcos/arcos_client.hpp). The device path, baud and
+// reconnect period come from [serial.arcos]; arcos_params() merges the two.
+#include "drivers/arcos/arcos_client.hpp"
+#include "firmware_host/config/config.hpp"
+
+namespace splam::host {
+
+void read_section(TableReader& t, drivers::arcos::ArcosParams& out) {
+  // "" (auto): the factors of the subclass the robot names in its SYNC2 reply.
+  t.get_choice("subclass", out.subclass, {"", "p3dx", "p3dx-sh"});
+  t.get("max_vel_mps", out.max_vel_mps, 0.01, 2.2);
+  t.get("max_rotvel_dps", out.max_rotvel_dps, 1.0, 500.0);
+  t.get("cmd_timeout_ms", out.cmd_timeout_ms, 50, 10'000);
+  t.get("pulse_period_ms", out.pulse_period_ms, 20, 500);
+  t.get("link_loss_ms", out.link_loss_ms, 150, 500);
+  t.get("sync_reply_timeout_ms", out.sync_reply_timeout_ms, 10, 5000);
+  t.get("handshake_max_tries", out.handshake_max_tries, 1, 1000);
+  t.get("request_config", out.request_config);
+  t.get("enable_motors", out.enable_motors);
+  t.get("use_vel2", out.use_vel2);
+  t.get("sonar", out.sonar);
+  if (out.pulse_period_ms >= out.cmd_timeout_ms) {
+    t.fail("pulse_period_ms", "must be below cmd_timeout_ms (" + std::to_string(out.cmd_timeout_ms) +
+                                  "), got " + std::to_string(out.pulse_period_ms));
+  }
+}
+
+drivers::arcos::ArcosParams arcos_params(const SplamConfig& c) {
+  drivers::arcos::ArcosParams p = c.arcos;
+  p.port = c.serial.arcos.path;
+  p.baud = c.serial.arcos.baud;
+  p.reconnect_period_ms = c.serial.arcos.reconnect_period_ms;
+  return p;
+}
+
+}  // namespace splam::host
