@@ -8,15 +8,19 @@
 #include <unistd.h>
 
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <functional>
 #include <string>
+#include <thread>
 
 #include "drivers/arcos/arcos_client.hpp"
 #include "hil_mocks/p3dx/p3dx_emulator.hpp"
 #include "hil_mocks/p3dx/p3dx_pty_server.hpp"
 #include "hil_world_fixtures.hpp"
+#include "rt/alloc_counter.hpp"
+#include "rt/clock.hpp"
 
 using namespace splam;
 using namespace splam::hil::p3dx;
@@ -432,4 +436,57 @@ TEST_CASE("p3dx hil: bad parameters are refused with the key named", "[hil][p3dx
   CHECK(c.activate(0, &err) == arcos::ArcosStatus::kPortError);
   CHECK(err.find("/nonexistent/ttyUSB9") != std::string::npos);
   CHECK(c.state() == arcos::ClientState::kConnecting);  // keeps trying
+}
+
+TEST_CASE("p3dx hil: the client's active cycle does not allocate", "[hil][p3dx]") {
+  Rig rig({}, client_params());
+  REQUIRE(rig.connect());
+  rig.run_ms(500);  // past the CONFIGpac (decoded into strings once)
+  std::uint64_t allocs = 0;
+  for (int i = 0; i < 300; ++i) {
+    rig.now += 10 * kMs;
+    if (rig.server.pump(rig.now) > 0) wait_readable(rig.client.port_fd(), 100);
+    splam::rt::AllocationScope scope;
+    rig.client.set_velocity(0.2, 0.1, rig.now);
+    rig.client.step(rig.now);
+    allocs += scope.count();
+    wait_readable(rig.server.master_fd(), 2);
+  }
+  CHECK(rig.client.stats().sips >= 30);
+  CHECK(rig.client.state() == arcos::ClientState::kActive);
+  CHECK(allocs == 0);
+}
+
+TEST_CASE("p3dx hil: real-time runner on a thread, truth read concurrently", "[hil][p3dx]") {
+  hil::World world = hil::World::load_string(hil::test::kHall30m, "hall");
+  P3dxEmulator emu(world, {});
+  P3dxPtyServer server(emu);
+  std::string err;
+  REQUIRE(server.open(&err));
+  splam::rt::MonotonicClock clock;
+  P3dxRealtimeRunner runner(server, clock);
+  runner.start();
+  arcos::ArcosClient c;
+  arcos::ArcosParams p = client_params();
+  p.port = server.slave_path();
+  REQUIRE(c.configure(p, &err) == arcos::ArcosStatus::kOk);
+  REQUIRE(c.activate(clock.now_ns(), &err) == arcos::ArcosStatus::kOk);
+  const TimeNs t0 = clock.now_ns();
+  while (c.state() != arcos::ClientState::kActive && clock.now_ns() - t0 < 10'000 * kMs) {
+    c.step(clock.now_ns());
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  REQUIRE(c.state() == arcos::ClientState::kActive);
+  const TimeNs t1 = clock.now_ns();
+  double max_x = 0.0;
+  while (clock.now_ns() - t1 < 1500 * kMs) {
+    c.set_velocity(0.3, 0.0, clock.now_ns());
+    c.step(clock.now_ns());
+    max_x = std::max(max_x, emu.true_pose().x_m);
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  CHECK(c.deactivate(clock.now_ns()) == arcos::ArcosStatus::kOk);
+  runner.stop();
+  CHECK(max_x > hil::test::kHallStart.x_m + 0.05);
+  CHECK(c.robot().odom.x_m > 0.05);
 }
