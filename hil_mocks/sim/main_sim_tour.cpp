@@ -1,0 +1,141 @@
+// sim-tour: drives the simulated P3DX through a tour in lockstep with the core localizer (no
+// drivers) and writes the run outputs (summary.json in "sim" mode, trajectory.csv with the truth,
+// map.json, map.svg with the true walls and path, map.pgm/map.yaml, events.log).
+//   sim-tour --tour NAME|FILE --out DIR [--seed N]
+#include <charconv>
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <string>
+
+#include "firmware_host/common/paths.hpp"
+#include "firmware_host/io/map_export.hpp"
+#include "firmware_host/io/run_outputs.hpp"
+#include "hil_mocks/sim/lockstep.hpp"
+#include "hil_mocks/world/free_space.hpp"
+#include "hil_mocks/world/tour.hpp"
+#include "hil_mocks/world/world.hpp"
+
+namespace fs = std::filesystem;
+using namespace splam;
+
+int main(int argc, char** argv) {
+  std::string tour_arg, out_arg;
+  std::uint32_t seed = 1;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--tour" && i + 1 < argc) {
+      tour_arg = argv[++i];
+    } else if (a == "--out" && i + 1 < argc) {
+      out_arg = argv[++i];
+    } else if (a == "--seed" && i + 1 < argc) {
+      const std::string v = argv[++i];
+      if (std::from_chars(v.data(), v.data() + v.size(), seed).ec != std::errc()) {
+        std::fprintf(stderr, "sim-tour: --seed takes a number, not '%s'\n", v.c_str());
+        return 2;
+      }
+    } else if (a == "--help" || a == "-h") {
+      std::puts("usage: sim-tour --tour NAME|FILE --out DIR [--seed N]\n"
+                "  NAME is a tour of the config folder (config/tours/NAME.json), e.g. corridors-tour");
+      return 0;
+    } else {
+      std::fprintf(stderr, "sim-tour: unknown argument '%s' (see --help)\n", a.c_str());
+      return 2;
+    }
+  }
+  if (tour_arg.empty() || out_arg.empty()) {
+    std::fputs("sim-tour: --tour and --out are required (see --help)\n", stderr);
+    return 2;
+  }
+  try {
+    const auto wall0 = std::chrono::steady_clock::now();
+    const fs::path tour_path = fs::exists(tour_arg) ? fs::path(tour_arg) : host::config_path("tours/" + tour_arg + ".json");
+    const hil::Tour tour = hil::load_tour_file(tour_path);
+    const fs::path world_path = host::config_path("worlds/" + tour.world + ".json");
+    const hil::World world = hil::World::load_file(world_path);
+    hil::sim::SimParams params;
+    params.seed = seed;
+    auto loc = hil::sim::make_localizer(params);
+    const hil::sim::SimResult r = hil::sim::run_tour(world, tour, params, *loc);
+
+    const fs::path out = out_arg;
+    fs::create_directories(out);
+    std::string err;
+    {
+      host::io::EventLog events;
+      if (!events.open(out / "events.log", err)) throw std::runtime_error(err);
+      events.event(0.0, "started sim tour " + tour_path.string() + " in " + world_path.string());
+      if (r.collided) events.event(r.samples.empty() ? 0.0 : r.samples.back().t_s, "collision with a wall");
+      events.event(r.samples.empty() ? 0.0 : r.samples.back().t_s,
+                   r.tour_finished ? "tour finished" : "tour not finished (time limit)");
+
+      std::vector<host::io::TrajectoryRow> rows;
+      host::io::SvgLayers layers;
+      std::vector<core::Pose2> est;
+      hil::FreeSpace free_space = hil::FreeSpace::compute(world);
+      hil::CoverageTracker coverage(free_space);
+      std::vector<double> latency;
+      const auto g = hil::sim::UrgSimulator(world, params.urg, 0).geometry();
+      for (const auto& s : r.samples) {
+        host::io::TrajectoryRow row;
+        row.t_s = s.t_s;
+        row.est = s.estimate;
+        row.odo = s.odom;
+        row.has_truth = true;
+        row.truth = s.truth;
+        row.matched = s.matched;
+        row.quality = s.quality;
+        rows.push_back(row);
+        layers.estimated_path.push_back(s.estimate.translation());
+        layers.odometry_path.push_back(s.odom.translation());
+        layers.true_path.push_back(s.truth.translation());
+        est.push_back(s.estimate);
+        latency.push_back(s.latency_us);
+        coverage.add_scan(world, s.truth, g.angle_min_rad, g.angle_step_rad, params.urg.beams, params.urg.range_max_m);
+      }
+      for (const auto& e : world.elements()) layers.world_walls.push_back(e.outline);
+      layers.title = tour_path.filename().string();
+      const auto splines = host::io::export_map(loc->map());
+      if (!host::io::write_trajectory_csv(out / "trajectory.csv", rows, err) ||
+          !host::io::write_map_json(out / "map.json", splines, err) ||
+          !host::io::write_map_svg(out / "map.svg", splines, layers, err) ||
+          !host::io::write_occupancy_map(out / "map", splines, est, {}, err))
+        throw std::runtime_error(err);
+
+      host::io::RunSummary s;
+      s.mode = "sim";
+      s.input = world_path.string();
+      s.scans = r.samples.size();
+      s.distance_m = r.distance_m;
+      s.duration_s = r.samples.empty() ? 0.0 : r.samples.back().t_s;
+      s.features = r.features;
+      s.latency_us = host::io::percentiles(latency);
+      s.allocations_after_init = r.allocations_in_localizer;
+      s.extra["tour"] = tour_path.string();
+      s.extra["coverage"] = coverage.coverage();
+      s.extra["ate_rmse_m"] = r.ate_rmse_m;
+      s.extra["odom_ate_rmse_m"] = r.odom_ate_rmse_m;
+      s.extra["max_pos_err_m"] = r.max_pos_err_m;
+      s.extra["max_heading_err_deg"] = r.max_heading_err_deg;
+      s.extra["final_pos_err_m"] = r.final_pos_err_m;
+      s.extra["collisions"] = r.collided ? 1 : 0;
+      s.extra["exploration_complete"] = false;
+      s.extra["kidnaps"] = 0;
+      s.extra["relocalized"] = 0;
+      s.extra["relocalization_s"] = nlohmann::json::array();
+      s.extra["prediction_only_scans"] = r.prediction_only;
+      s.extra["seed"] = seed;
+      s.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
+      if (!host::io::write_summary_json(out / "summary.json", s, err)) throw std::runtime_error(err);
+    }
+    std::printf("%s: distance_m %.1f scans %zu ate_rmse_m %.4f odom_ate_rmse_m %.3f max_pos_err_m %.3f "
+                "max_heading_err_deg %.2f final_pos_err_m %.3f prediction_only %llu features %d%s\n",
+                tour_path.filename().c_str(), r.distance_m, r.samples.size(), r.ate_rmse_m, r.odom_ate_rmse_m,
+                r.max_pos_err_m, r.max_heading_err_deg, r.final_pos_err_m,
+                static_cast<unsigned long long>(r.prediction_only), r.features, r.collided ? " COLLIDED" : "");
+    return r.tour_finished && !r.collided ? 0 : 1;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "sim-tour: %s\n", e.what());
+    return 1;
+  }
+}
