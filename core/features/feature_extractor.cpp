@@ -3,9 +3,59 @@
 #include <algorithm>
 #include <cmath>
 
+#include "core/features/line_lmeds.hpp"
+#include "core/spline/bspline_fit.hpp"
+
+// Where this departs from the paper's text (section 3), and why:
+// - Clustering uses the exact distance |Pa Pb| and C1 from the actual angle between the two
+//   beams (invalid beams between them widen it), not the paper's simplification r_ab ~ |ra - rb|,
+//   which would join points at equal range far apart across a gap.
+// - Split-and-merge thresholds grow with the range noise (sigma(r)); the paper gives no values.
+// - "Runs of short non-collinear pieces are curves" is kept (lambda_min = curve_min_run), and a
+//   long piece with a significant, visible curvature is a curve too: a circle of 3 m radius
+//   splits into pieces longer than any useful D_min, which the paper's rule would call lines.
+// - LMedS on lines runs only when the least-squares line shows an outlier (a residual above
+//   lmeds_trigger_sigmas * sigma): on clean pieces both give the same line and this saves time.
+// - The paper's correction of curves ("move the points with larger residuals, a distance
+//   heuristically selected, toward the B-spline") is taken as: residuals beyond
+//   curve_lmeds_clamp_sigmas robust sigmas (from the median of squared residuals) are pulled in
+//   to that distance, and the fit is repeated (curve_lmeds_iterations times).
+
+
 namespace splam::core {
 
-struct FeatureExtractor::Workspace {};
+namespace {
+
+constexpr int kMaxPieces = static_cast<int>(kMaxBeams);
+
+struct Piece {
+  int b = 0;  // first and last point index (inclusive)
+  int e = 0;
+  bool is_long = false;      // chord at least D_min
+  bool link_next = false;    // the junction to the next piece can be inside a curve
+  bool straight = false;     // long and measurably straight
+  bool bent = false;         // long and (weakly) significantly curved
+  Vec2 dir = Vec2::UnitX();  // least-squares direction, from b towards e
+};
+
+struct Moments {  // prefix sums for O(1) least-squares lines over any point range
+  double n = 0, x = 0, y = 0, xx = 0, yy = 0, xy = 0;
+};
+
+}  // namespace
+
+struct FeatureExtractor::Workspace {
+  std::array<Moments, kMaxBeams + 1> prefix{};
+  std::array<int, kMaxBeams> beam_point{};  // point index of each beam, -1 when none
+  std::array<std::uint8_t, kMaxBeams> beam_known{};  // 1 when the beam had a point
+  std::array<Piece, kMaxPieces> pieces{};
+  std::array<std::array<int, 2>, kMaxPieces> stack{};
+  std::array<double, kMaxBeams> scratch{};
+  std::array<std::uint8_t, kMaxBeams> inlier{};
+  std::array<Vec2, kMaxBeams> moved{};  // curve points after the LMedS correction
+  BSplineFitWorkspace fit;
+  int beam_count = 0;
+};
 
 FeatureExtractor::FeatureExtractor(const FeatureParams& params)
     : params_(params), ws_(std::make_unique<Workspace>()) {}
@@ -20,17 +70,433 @@ ExtractStatus FeatureExtractor::extract(const LaserScan& scan, FeatureSet& out) 
 }
 
 ExtractStatus FeatureExtractor::extract(const LaserScan& scan, const Pose2& motion, FeatureSet& out) {
-  (void)motion;
   out.count = 0;
   out.point_count = 0;
   out.dropped = 0;
   out.stamp_ns = scan.stamp_ns;
-  return ExtractStatus::kOk;
+  const int nb = static_cast<int>(scan.beam_count);
+  if (nb <= 0 || nb > static_cast<int>(kMaxBeams) || scan.geometry.angle_step_rad == 0.0 ||
+      !std::isfinite(scan.geometry.angle_step_rad) || !std::isfinite(scan.geometry.angle_min_rad))
+    return ExtractStatus::kBadGeometry;
+  const double r_lo = std::max(params_.min_range_m, scan.geometry.range_min_m);
+  const double r_hi = scan.geometry.range_max_m > 0.0 ? std::min(params_.max_range_m, scan.geometry.range_max_m)
+                                                      : params_.max_range_m;
+  const bool skew = motion.x_m != 0.0 || motion.y_m != 0.0 || motion.th_rad != 0.0;
+  int np = 0;
+  for (int i = 0; i < nb; ++i) {
+    if (scan.code[i] != kBeamValid) continue;
+    const double r = scan.range_m[i];
+    if (!(r >= r_lo && r <= r_hi)) continue;
+    const double a = scan.geometry.angle(static_cast<std::size_t>(i));
+    Vec2 p(r * std::cos(a), r * std::sin(a));
+    if (skew) {
+      // The sensor moved while it swept: beam i was taken at the pose interpolated at its time.
+      const double s = nb > 1 ? static_cast<double>(i) / (nb - 1) : 0.0;
+      p = interpolate(Pose2{}, motion, s).transform(p);
+    }
+    out.points[np] = p;
+    out.point_beam[np] = static_cast<std::int16_t>(i);
+    out.point_range_m[np] = static_cast<float>(r);
+    ++np;
+  }
+  out.point_count = np;
+  return extract_from_points(nb, scan.sequence, out);
 }
 
-ExtractStatus FeatureExtractor::extract_from_points(int, std::uint64_t, FeatureSet& out) {
+ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_t sequence, FeatureSet& out) {
+  Workspace& w = *ws_;
+  const FeatureParams& P = params_;
   out.count = 0;
-  return ExtractStatus::kOk;
+  out.dropped = 0;
+  const int np = out.point_count;
+  if (beam_count <= 0 || beam_count > static_cast<int>(kMaxBeams) || np > beam_count)
+    return ExtractStatus::kBadGeometry;
+  w.beam_count = beam_count;
+  std::fill(w.beam_point.begin(), w.beam_point.begin() + beam_count, -1);
+  for (int k = 0; k < np; ++k) w.beam_point[out.point_beam[k]] = k;
+  const Vec2* pts = out.points.data();
+  auto range_of = [&](int k) { return static_cast<double>(out.point_range_m[k]); };
+
+  w.prefix[0] = Moments{};
+  for (int k = 0; k < np; ++k) {
+    Moments m = w.prefix[k];
+    const double x = pts[k].x(), y = pts[k].y();
+    m.n += 1; m.x += x; m.y += y; m.xx += x * x; m.yy += y * y; m.xy += x * y;
+    w.prefix[k + 1] = m;
+  }
+  // Least-squares (total) line of points b..e from the prefix sums: rms, centroid, direction.
+  auto line_of = [&](int b, int e, Vec2* c_out, Vec2* d_out) {
+    const Moments& A = w.prefix[e + 1];
+    const Moments& B = w.prefix[b];
+    const double n = A.n - B.n;
+    const double cx = (A.x - B.x) / n, cy = (A.y - B.y) / n;
+    const double sxx = (A.xx - B.xx) - n * cx * cx;
+    const double syy = (A.yy - B.yy) - n * cy * cy;
+    const double sxy = (A.xy - B.xy) - n * cx * cy;
+    const double half = 0.5 * (sxx + syy);
+    const double rad = std::sqrt(0.25 * (sxx - syy) * (sxx - syy) + sxy * sxy);
+    if (c_out) *c_out = Vec2(cx, cy);
+    if (d_out) {
+      const double th = 0.5 * std::atan2(2.0 * sxy, sxx - syy);
+      *d_out = Vec2(std::cos(th), std::sin(th));
+    }
+    return std::sqrt(std::max(0.0, half - rad) / n);
+  };
+  auto mean_sigma = [&](int b, int e) {
+    double s2 = 0.0;
+    for (int k = b; k <= e; ++k) {
+      const double s = sigma_m(range_of(k));
+      s2 += s * s;
+    }
+    return std::sqrt(s2 / (e - b + 1));
+  };
+
+  // Length of the run's path, over centroids of bins of ~10 cm (the noise averages out).
+  auto run_path_length = [&](int b, int e) {
+    const int m = e - b + 1;
+    const int bins = std::clamp(m / 5, 1, 64);
+    double L = 0.0;
+    Vec2 prev = Vec2::Zero();
+    for (int q = 0; q < bins; ++q) {
+      const int k0 = b + q * m / bins, k1 = b + (q + 1) * m / bins;
+      Vec2 c = Vec2::Zero();
+      for (int k = k0; k < k1; ++k) c += pts[k];
+      c /= std::max(1, k1 - k0);
+      if (q == 0) L += (c - pts[b]).norm();
+      else L += (c - prev).norm();
+      prev = c;
+    }
+    return L + (pts[e] - prev).norm();
+  };
+
+  std::uint64_t rng = P.lmeds_seed ^ (sequence * 0x9E3779B97F4A7C15ULL + 0x632BE59BD9B4E019ULL);
+  ExtractStatus status = ExtractStatus::kOk;
+
+  // ---- end kinds: the nearest beam with a point beyond the end decides.
+  auto end_kind = [&](int point_index, int dir) {
+    const int beam = out.point_beam[point_index];
+    const double r_end = range_of(point_index);
+    for (int s = 1; s <= P.end_search_beams; ++s) {
+      const int j = beam + dir * s;
+      if (j < 0 || j >= beam_count) return EndKind::kFieldOfView;
+      const int k = w.beam_point[j];
+      if (k < 0) continue;
+      return range_of(k) < r_end - P.end_occlusion_margin_m ? EndKind::kOcclusion : EndKind::kWallEnd;
+    }
+    // Nothing in range beyond the end (no return, out of range, error): the wall may go on
+    // where the sensor cannot see, so it is not a known wall end.
+    return EndKind::kFieldOfView;
+  };
+
+  auto push_feature = [&](const Feature& f) {
+    if (out.count >= kMaxFeatures) {
+      ++out.dropped;
+      status = ExtractStatus::kTooManyFeatures;
+      return;
+    }
+    Feature& g = out.items[out.count++];
+    g = f;
+    g.first_beam = out.point_beam[f.first_point];
+    g.last_beam = out.point_beam[f.last_point];
+    g.end_kind[0] = end_kind(f.first_point, -1);
+    g.end_kind[1] = end_kind(f.last_point, +1);
+    g.length_m = g.curve.length();
+  };
+
+  // ---- a line over points b..e: least squares, LMedS when an outlier shows.
+  auto emit_line = [&](int b, int e) {
+    const int m = e - b + 1;
+    if (m < P.min_points) return;
+    Vec2 c, d;
+    double rms = line_of(b, e, &c, &d);
+    const Vec2 nrm(-d.y(), d.x());
+    bool outlier = false;
+    for (int k = b; k <= e && !outlier; ++k)
+      outlier = std::abs((pts[k] - c).dot(nrm)) > P.lmeds_trigger_sigmas * sigma_m(range_of(k));
+    int first = b, last = e, count = m;
+    if (outlier) {
+      const LmedsLine l = fit_line_lmeds(std::span<const Vec2>(pts + b, m), P, rng,
+                                         std::span<double>(w.scratch.data(), m),
+                                         std::span<std::uint8_t>(w.inlier.data(), m),
+                                         0.25 * P.range_noise_min_m);
+      if (!l.ok || l.inliers < P.min_points) return;
+      c = l.point;
+      d = l.direction;
+      rms = l.rms_m;
+      count = l.inliers;
+      while (first < e && !w.inlier[first - b]) ++first;
+      while (last > b && !w.inlier[last - b]) --last;
+    }
+    if ((pts[e] - pts[b]).dot(d) < 0.0) d = -d;
+    Feature f;
+    f.kind = FeatureKind::kLine;
+    // Endpoints: the extreme inliers projected onto the line.
+    f.curve = BSpline2::line(c + (pts[first] - c).dot(d) * d, c + (pts[last] - c).dot(d) * d);
+    f.first_point = first;
+    f.last_point = last;
+    f.point_count = count;
+    f.residual_rms_m = rms;
+    push_feature(f);
+  };
+
+  // ---- a curve over points b..e: cubic B-spline, then the LMedS correction. False when the
+  // curve does not fit (the caller falls back to lines).
+  auto emit_curve = [&](int piece_first, int piece_last) {
+    const int b = w.pieces[piece_first].b, e = w.pieces[piece_last].e;
+    const int m = e - b + 1;
+    if (m < std::max(P.min_points, 8)) return false;
+    const double sig = mean_sigma(b, e);
+    BSplineFitParams fp;
+    fp.degree = 3;
+    // Noisy points: a span may turn 45 deg (bias theta^4 r / 384 is far below the noise).
+    fp.max_turn_per_span_rad = std::numbers::pi / 4.0;
+    fp.min_points_per_control = 6;
+    fp.target_rms_m = sig;
+    fp.parameter_corrections = 1;
+    BSpline2 curve;
+    std::span<const Vec2> run(pts + b, m);
+    BSplineFitResult res = fit_bspline(run, fp, w.fit, curve);
+    if (!res.ok) return false;
+    for (int k = 0; k < m; ++k) w.moved[k] = pts[b + k];
+    double robust_sigma = sig;
+    for (int it = 0; it < P.curve_lmeds_iterations; ++it) {
+      for (int k = 0; k < m; ++k) {
+        const double r = (curve.eval(w.fit.u[k]) - pts[b + k]).norm();
+        w.scratch[k] = r * r;
+      }
+      std::nth_element(w.scratch.begin(), w.scratch.begin() + m / 2, w.scratch.begin() + m);
+      robust_sigma = std::max(0.25 * P.range_noise_min_m, 1.4826 * std::sqrt(w.scratch[m / 2]));
+      const double clamp = P.curve_lmeds_clamp_sigmas * robust_sigma;
+      int moved = 0;
+      for (int k = 0; k < m; ++k) {
+        const Vec2 c = curve.eval(w.fit.u[k]);
+        const Vec2 r = pts[b + k] - c;
+        const double d = r.norm();
+        if (d > clamp) {
+          w.moved[k] = c + r * (clamp / d);
+          ++moved;
+        } else {
+          w.moved[k] = pts[b + k];
+        }
+      }
+      if (moved == 0) break;
+      BSpline2 refit;
+      const BSplineFitResult r2 = fit_bspline_fixed(std::span<const Vec2>(w.moved.data(), m), curve.degree(),
+                                                    curve.control_count(), fp.parameter_corrections, false,
+                                                    w.fit, refit);
+      if (!r2.ok) break;
+      curve = refit;
+    }
+    // Inliers and their residual against the measured points.
+    const double band = P.lmeds_inlier_sigmas * std::max(robust_sigma, sig);
+    int count = 0, first = -1, last = -1;
+    double sum2 = 0.0;
+    for (int k = 0; k < m; ++k) {
+      const double d = curve.closest_point_near(pts[b + k], w.fit.u[k]).distance_m;
+      if (d <= band) {
+        ++count;
+        sum2 += d * d;
+        if (first < 0) first = b + k;
+        last = b + k;
+      }
+    }
+    if (count < P.min_points) return false;
+    const double rms = std::sqrt(sum2 / count);
+    if (rms > P.curve_max_rms_sigmas * sig) return false;
+    // Model choice: the curve must fit no worse than the run's line pieces...
+    double line_s2 = 0.0;
+    int line_n = 0;
+    for (int q = piece_first; q <= piece_last; ++q) {
+      const Piece& pc = w.pieces[q];
+      const int n = pc.e - pc.b + 1;
+      if (n < 2) continue;
+      const double r = line_of(pc.b, pc.e, nullptr, nullptr);
+      line_s2 += r * r * n;
+      line_n += n;
+    }
+    if (line_n > 0 && rms > P.curve_vs_lines_rms_ratio * std::sqrt(line_s2 / line_n)) return false;
+    // ... and must not loop between its points: its length against the path of the run.
+    const double path = run_path_length(b, e);
+    if (curve.length() > P.curve_max_length_ratio * path + 2.0 * sig) return false;
+    Feature f;
+    f.kind = FeatureKind::kCurve;
+    f.curve = curve;
+    f.first_point = first;
+    f.last_point = last;
+    f.point_count = count;
+    f.residual_rms_m = rms;
+    push_feature(f);
+    return true;
+  };
+
+  // ---- the bending of a run of points: a parabola in its line frame; its sagitta over the run
+  // and the standard error of that sagitta.
+  struct Bend {
+    double sagitta_m = 0.0;
+    double se_m = 1e9;
+  };
+  auto run_bend = [&](int b, int e) {
+    Bend out_bend;
+    const int m = e - b + 1;
+    if (m < 8) return out_bend;
+    Vec2 c, d;
+    line_of(b, e, &c, &d);
+    const Vec2 nrm(-d.y(), d.x());
+    double S[5] = {0, 0, 0, 0, 0}, T[3] = {0, 0, 0}, syy = 0.0;
+    double xmin = 1e300, xmax = -1e300;
+    for (int k = b; k <= e; ++k) {
+      const double x = (pts[k] - c).dot(d), y = (pts[k] - c).dot(nrm);
+      const double x2 = x * x;
+      S[0] += 1; S[1] += x; S[2] += x2; S[3] += x2 * x; S[4] += x2 * x2;
+      T[0] += y; T[1] += x * y; T[2] += x2 * y;
+      syy += y * y;
+      xmin = std::min(xmin, x);
+      xmax = std::max(xmax, x);
+    }
+    // Normal matrix of y = q0 + q1 x + q2 x^2; its inverse by cofactors (3x3, symmetric).
+    const double a00 = S[0], a01 = S[1], a02 = S[2], a11 = S[2], a12 = S[3], a22 = S[4];
+    const double c00 = a11 * a22 - a12 * a12, c01 = a02 * a12 - a01 * a22, c02 = a01 * a12 - a02 * a11;
+    const double c11 = a00 * a22 - a02 * a02, c12 = a01 * a02 - a00 * a12, c22 = a00 * a11 - a01 * a01;
+    const double det = a00 * c00 + a01 * c01 + a02 * c02;
+    if (!(std::abs(det) > 1e-300)) return out_bend;
+    const double q0 = (c00 * T[0] + c01 * T[1] + c02 * T[2]) / det;
+    const double q1 = (c01 * T[0] + c11 * T[1] + c12 * T[2]) / det;
+    const double q2 = (c02 * T[0] + c12 * T[1] + c22 * T[2]) / det;
+    const double sse = std::max(0.0, syy - (q0 * T[0] + q1 * T[1] + q2 * T[2]));
+    const double s2 = sse / std::max(1, m - 3);
+    const double var_q2 = s2 * c22 / det;
+    const double half = 0.5 * (xmax - xmin);
+    out_bend.sagitta_m = std::abs(q2) * half * half;
+    out_bend.se_m = std::sqrt(std::max(0.0, var_q2)) * half * half;
+    return out_bend;
+  };
+  auto run_curved = [&](int b, int e) {
+    const Bend bd = run_bend(b, e);
+    return bd.sagitta_m >= P.curve_min_sagitta_m && bd.sagitta_m >= P.curve_t_min * bd.se_m;
+  };
+  auto run_bent = [&](int b, int e) {
+    const Bend bd = run_bend(b, e);
+    return bd.sagitta_m >= P.curve_min_sagitta_weak_m && bd.sagitta_m >= P.curve_t_weak * bd.se_m;
+  };
+  // A long piece known to be straight (small sagitta, well measured) is never part of a curve.
+  auto run_straight = [&](int b, int e) {
+    const Bend bd = run_bend(b, e);
+    return bd.sagitta_m < P.curve_min_sagitta_m && bd.se_m < 0.5 * P.curve_min_sagitta_m;
+  };
+
+  // ---- first segmentation: Dietmayer clusters.
+  int cb = 0;
+  for (int k = 1; k <= np; ++k) {
+    bool cut = k == np;
+    if (!cut) {
+      const Vec2& a = pts[k - 1];
+      const Vec2& bpt = pts[k];
+      // C1 from the actual angle between the two points (invalid beams between them widen it).
+      const double cos_dphi = std::clamp(a.dot(bpt) / (a.norm() * bpt.norm()), -1.0, 1.0);
+      const double c1 = std::sqrt(2.0 * (1.0 - cos_dphi));
+      cut = (bpt - a).norm() > P.cluster_c0_m + c1 * std::min(range_of(k - 1), range_of(k)) ||
+            out.point_beam[k] - out.point_beam[k - 1] > P.cluster_max_gap_beams + 1;
+    }
+    if (!cut) continue;
+    const int ce = k - 1;
+    const int cluster_b = cb;
+    cb = k;
+    if (ce - cluster_b + 1 < P.min_points) continue;
+
+    // ---- second segmentation: split (explicit stack, pieces come out in order) ...
+    int npieces = 0, top = 0;
+    w.stack[top++] = {cluster_b, ce};
+    while (top > 0) {
+      const auto [b, e] = w.stack[--top];
+      int split_at = -1;
+      if (e - b >= 3) {
+        const Vec2 a = pts[b];
+        const Vec2 ch = pts[e] - a;
+        const double len = ch.norm();
+        double worst = 0.0;
+        for (int j = b + 1; j < e; ++j) {
+          const Vec2 r = pts[j] - a;
+          const double dist = len > 0.0 ? std::abs(ch.x() * r.y() - ch.y() * r.x()) / len : r.norm();
+          const double excess = dist - (P.split_threshold_m + P.split_noise_sigmas * sigma_m(range_of(j)));
+          if (excess > worst) {
+            worst = excess;
+            split_at = j;
+          }
+        }
+      }
+      if (split_at > 0 && top + 2 <= kMaxPieces) {
+        // The split point starts the second piece; right half pushed first so the left pops first.
+        w.stack[top++] = {split_at, e};
+        w.stack[top++] = {b, split_at - 1};
+      } else {
+        w.pieces[npieces++] = Piece{b, e, false, false};
+      }
+    }
+    // ... and merge adjacent nearly collinear pieces (the union's line fits at noise level).
+    int merged = 0;
+    for (int i = 0; i < npieces; ++i) {
+      if (merged > 0) {
+        Piece& prev = w.pieces[merged - 1];
+        const Piece& cur = w.pieces[i];
+        const double rms = line_of(prev.b, cur.e, nullptr, nullptr);
+        const double mid_range = 0.5 * (range_of(prev.b) + range_of(cur.e));
+        if (rms <= P.merge_threshold_m + P.merge_noise_sigmas * sigma_m(mid_range)) {
+          prev.e = cur.e;
+          continue;
+        }
+      }
+      w.pieces[merged++] = w.pieces[i];
+    }
+    npieces = merged;
+    for (int i = 0; i < npieces; ++i) {
+      Piece& pc = w.pieces[i];
+      pc.is_long = (pts[pc.e] - pts[pc.b]).norm() >= P.curve_min_segment_m;
+      pc.straight = pc.is_long && run_straight(pc.b, pc.e);
+      pc.bent = pc.is_long && !pc.straight && run_bent(pc.b, pc.e);
+      if (pc.e > pc.b) {
+        line_of(pc.b, pc.e, nullptr, &pc.dir);
+        if ((pts[pc.e] - pts[pc.b]).dot(pc.dir) < 0.0) pc.dir = -pc.dir;
+      }
+    }
+    for (int i = 0; i + 1 < npieces; ++i) {
+      Piece& a = w.pieces[i];
+      const Piece& b = w.pieces[i + 1];
+      // A jump: against the noise and against the spacing of the points on either side.
+      const double jump = (pts[b.b] - pts[a.e]).norm();
+      const double spacing = std::max(a.e > a.b ? (pts[a.e] - pts[a.e - 1]).norm() : 0.0,
+                                      b.e > b.b ? (pts[b.b + 1] - pts[b.b]).norm() : 0.0);
+      const double jump_max = std::max({P.curve_max_jump_m, P.curve_max_jump_sigmas * sigma_m(range_of(a.e)),
+                                        P.curve_max_jump_spacings * spacing});
+      const double turn = std::abs(std::atan2(a.dir.x() * b.dir.y() - a.dir.y() * b.dir.x(), a.dir.dot(b.dir)));
+      // Short pieces join each other (the paper's rule); a long piece joins only when it bends
+      // itself, and two long pieces only at a gentle turn.
+      bool link = false;
+      if (!a.is_long && !b.is_long) link = true;
+      else if (!a.is_long) link = b.bent;
+      else if (!b.is_long) link = a.bent;
+      else link = !a.straight && !b.straight &&
+                  ((a.bent && b.bent) ||
+                   (turn < P.curve_max_junction_turn_rad && (a.bent || b.bent || run_bent(a.b, b.e))));
+      a.link_next = jump <= jump_max && link;
+    }
+    // ---- lines, and runs as curves: a run with a short piece among two or more (the paper's
+    // runs of short non-collinear pieces, lambda_min = curve_min_run), or of long pieces that
+    // together are visibly curved. The curve must then beat the lines (emit_curve).
+    for (int i = 0; i < npieces;) {
+      int j = i;
+      while (j + 1 < npieces && w.pieces[j].link_next) ++j;
+      bool any_short = false;
+      for (int q = i; q <= j; ++q) any_short = any_short || !w.pieces[q].is_long;
+      const int run = j - i + 1;
+      const bool is_curve = !w.pieces[i].straight && ((any_short && run >= P.curve_min_run) ||
+                                                      run_curved(w.pieces[i].b, w.pieces[j].e));
+      if (!(is_curve && emit_curve(i, j))) {
+        for (int q = i; q <= j; ++q) emit_line(w.pieces[q].b, w.pieces[q].e);
+      }
+      i = j + 1;
+    }
+  }
+  return status;
 }
 
 }  // namespace splam::core

@@ -20,6 +20,9 @@ struct FeatureParams {
   /// range noise (sigma 0.04 m each, 0.057 m on the difference) 0.072 + 4 * 0.057 = 0.30 m keeps
   /// it in one cluster (C1 * r adds only 0.025 m there). Clusters are cut again by split-and-merge.
   double cluster_c0_m = 0.30;
+  /// More beams than this without a point between two points also starts a new cluster: C1 from
+  /// a wide angle would join points metres apart at range.
+  int cluster_max_gap_beams = 3;
   int min_points = 6;  // a cluster or feature with fewer points is dropped
 
   // --- second segmentation: split-and-merge (Pavlidis and Horowitz)
@@ -37,11 +40,28 @@ struct FeatureParams {
   /// curve_min_run such non-collinear pieces becomes one curve (the paper's lambda_min).
   double curve_min_segment_m = 0.5;
   int curve_min_run = 2;
-  /// A piece longer than D_min is also a curve candidate when a parabola in its line frame has a
-  /// curvature term with |t| >= curve_t_min and a sagitta (over the piece) of at least
-  /// curve_min_sagitta_m (real walls are not perfectly flat; this keeps them lines).
+  /// Pieces form a run (a curve candidate) across junctions between two pieces shorter than
+  /// D_min, a short piece and a bent long one, or two long ones (one bent, neither straight)
+  /// where the direction turns by less than curve_max_junction_turn_rad;
+  /// a jump between the pieces' end points of more than curve_max_jump_sigmas * sigma (and
+  /// curve_max_jump_m at least) breaks the run. Corners of walls (60 deg or more) stay apart.
+  double curve_max_junction_turn_rad = 1.0472;  // 60 deg
+  double curve_max_jump_sigmas = 5.0;
+  double curve_max_jump_m = 0.08;
+  double curve_max_jump_spacings = 3.0;  // times the point spacing on either side
+  /// A run of long pieces only is a curve candidate when a parabola over the whole run in its
+  /// line frame has a sagitta of at least curve_min_sagitta_m and curve_t_min standard errors
+  /// (real walls are not perfectly flat; this keeps them lines). A long piece whose sagitta is
+  /// below curve_min_sagitta_m, measured to better than half of it, is straight: never in a curve.
   double curve_t_min = 6.0;
   double curve_min_sagitta_m = 0.015;
+  /// A long piece joins a run only when it bends itself, by this weaker test.
+  double curve_t_weak = 2.5;
+  double curve_min_sagitta_weak_m = 0.01;
+  /// A run becomes a curve only if the curve fits no worse than its line pieces (RMS ratio), and
+  /// its length is at most curve_max_length_ratio times the length of the points' path (no loops).
+  double curve_vs_lines_rms_ratio = 1.05;
+  double curve_max_length_ratio = 1.3;
   /// A curve whose fit is worse than curve_max_rms_sigmas * sigma falls back to its line pieces.
   double curve_max_rms_sigmas = 2.0;
   int curve_lmeds_iterations = 2;      // LMedS correction passes on curves
