@@ -9,7 +9,8 @@
 namespace splam::core {
 
 namespace {
-constexpr int kObsSamples = 64;       // samples of an observed curve (map frame)
+constexpr int kObsSamples = 64;       // samples of an observed line (map frame)
+constexpr int kCurveSamples = 32;     // samples of an observed curve
 constexpr int kRecordCapacity = 1024;
 constexpr int kMaxAssoc = 4;
 
@@ -40,6 +41,7 @@ struct Localizer::Observation {
   std::array<Vec2, kObsSamples> samples;  // map frame at the current pose
   std::array<Vec2, kMaxControlPoints> ctrl;  // map frame
   int ctrl_count = 0;
+  Vec2 lo{0.0, 0.0}, hi{0.0, 0.0};  // bounding box of the samples
   int assoc_count = 0;
   std::array<Association, kMaxAssoc> assoc;
 };
@@ -200,18 +202,37 @@ void Localizer::predict(const Pose2& T_odom_base, Pose2& T_pred, Eigen::Matrix3d
 void Localizer::prepare_observations(const FeatureSet& fs, const Pose2& T_map_base, bool reset_assoc) {
   Workspace& w = *ws_;
   const Pose2 T_map_laser = T_map_base * params_.T_base_laser;
-  w.obs_count = 0;
-  for (int i = 0; i < fs.count; ++i) {
+  if (reset_assoc) w.obs_count = std::min(fs.count, kMaxFeatures);
+  for (int i = 0; i < w.obs_count; ++i) {
     const Feature& f = fs.items[static_cast<std::size_t>(i)];
-    Observation& o = w.obs[static_cast<std::size_t>(w.obs_count++)];
+    Observation& o = w.obs[static_cast<std::size_t>(i)];
     o.feature = i;
     if (reset_assoc) o.assoc_count = 0;
-    const double len = f.length_m > 0.0 ? f.length_m : f.curve.length();
-    const double step = std::max(0.05, len / (kObsSamples - 1));
-    o.sample_count = f.curve.empty() ? 0 : f.curve.sample_equal_arclength(step, o.samples_laser);
-    o.usable = o.sample_count >= 2 && (f.last_point - f.first_point + 1) >= 3;
+    if (reset_assoc) {
+      // Samples of the observed curve in the sensor frame, about every 10 cm (lines: exact and
+      // cheap; curves: equal arc length).
+      const double len = f.length_m > 0.0 ? f.length_m : f.curve.length();
+      if (f.curve.empty()) {
+        o.sample_count = 0;
+      } else if (f.curve.degree() == 1 && f.curve.control_count() == 2) {
+        const int n = std::clamp(static_cast<int>(std::ceil(len / 0.1)) + 1, 2, kObsSamples);
+        const Vec2 a = f.curve.front(), b = f.curve.back();
+        for (int k = 0; k < n; ++k)
+          o.samples_laser[static_cast<std::size_t>(k)] = a + (b - a) * (static_cast<double>(k) / (n - 1));
+        o.sample_count = n;
+      } else {
+        const double step = std::max(0.08, len / (kCurveSamples - 1));
+        o.sample_count = f.curve.sample_equal_arclength(step, {o.samples_laser.data(), static_cast<std::size_t>(kCurveSamples)});
+      }
+      o.usable = o.sample_count >= 2 && (f.last_point - f.first_point + 1) >= 3;
+    }
     for (int k = 0; k < o.sample_count; ++k)
       o.samples[static_cast<std::size_t>(k)] = T_map_laser.transform(o.samples_laser[static_cast<std::size_t>(k)]);
+    o.lo = o.hi = o.samples[0];
+    for (int k = 1; k < o.sample_count; ++k) {
+      o.lo = o.lo.cwiseMin(o.samples[static_cast<std::size_t>(k)]);
+      o.hi = o.hi.cwiseMax(o.samples[static_cast<std::size_t>(k)]);
+    }
     const auto cps = f.curve.control_points();
     o.ctrl_count = static_cast<int>(cps.size());
     for (int k = 0; k < o.ctrl_count; ++k)
@@ -265,10 +286,13 @@ bool Localizer::concordance(Observation& o, int slot, Association& a) {
   double sum = 0.0;
   int n = 0;
   double acc = 0.0;
+  int hint = -1;
   for (int k = 0; k < o.sample_count; ++k) {
     if (k > 0) acc += (obs[static_cast<std::size_t>(k)] - obs[static_cast<std::size_t>(k - 1)]).norm();
     if (acc < so0 - 1e-9 || acc > so1 + 1e-9) continue;
-    sum += closest_on_polyline(mp, obs[static_cast<std::size_t>(k)]).distance_m;
+    const FeatureClosest c = closest_on_polyline(mp, obs[static_cast<std::size_t>(k)], hint);
+    hint = c.segment;
+    sum += c.distance_m;
     ++n;
   }
   if (n == 0) return false;
@@ -292,6 +316,9 @@ void Localizer::associate() {
       const int slot = cand[static_cast<std::size_t>(ci)];
       const MapFeature& mf = map_.feature(slot);
       if (!mf.alive) continue;
+      if (mf.bb_min.x() > o.hi.x() + dmin || mf.bb_max.x() < o.lo.x() - dmin || mf.bb_min.y() > o.hi.y() + dmin ||
+          mf.bb_max.y() < o.lo.y() - dmin)
+        continue;
       // Crude: control points closer than d_min (the paper) ...
       bool crude = false;
       const auto mcp = mf.curve.control_points();
@@ -610,10 +637,16 @@ void Localizer::update_map(const FeatureSet& fs, const Pose2& T_map_base, Locali
     if (f.length_m < params_.min_new_feature_length_m || np < params_.min_new_feature_points) continue;
     const int nc = map_.query_points(samples, params_.known_point_m, cand);
     int known = 0;
-    for (int k = 0; k < o.sample_count; ++k) {
+    const double kp = params_.known_point_m;
+    for (int k = 0; k < o.sample_count && 2 * known < o.sample_count; ++k) {
+      const Vec2& p = o.samples[static_cast<std::size_t>(k)];
+      if (2 * (known + o.sample_count - k) < o.sample_count) break;  // cannot reach half any more
       for (int ci = 0; ci < nc; ++ci) {
-        const FeatureClosest c = map_.closest(cand[static_cast<std::size_t>(ci)], o.samples[static_cast<std::size_t>(k)]);
-        if (c.distance_m < params_.known_point_m) { ++known; break; }
+        const MapFeature& mf = map_.feature(cand[static_cast<std::size_t>(ci)]);
+        if (p.x() < mf.bb_min.x() - kp || p.x() > mf.bb_max.x() + kp || p.y() < mf.bb_min.y() - kp ||
+            p.y() > mf.bb_max.y() + kp)
+          continue;
+        if (map_.closest(cand[static_cast<std::size_t>(ci)], p).distance_m < kp) { ++known; break; }
       }
     }
     if (2 * known >= o.sample_count) continue;
