@@ -54,11 +54,8 @@ TEST_CASE("spsc ring: push and pop do not allocate", "[rt]") {
 }
 
 TEST_CASE("spsc ring: two-thread stress keeps order and count", "[rt]") {
-#if defined(SPLAM_SANITIZED)
-  constexpr std::uint64_t kItems = 1'000'000;  // sanitizers are ~10-50x slower
-#else
+  // 10 million in every build, ThreadSanitizer included (a few seconds there).
   constexpr std::uint64_t kItems = 10'000'000;
-#endif
   static SpscRing<std::uint64_t, 1024> ring;
   std::uint64_t producer_drops = 0;
   std::thread producer([&] {
