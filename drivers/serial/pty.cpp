@@ -8,6 +8,8 @@
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
+#include <filesystem>
+#include <system_error>
 #include <utility>
 
 #include "drivers/serial/fd_io.hpp"
@@ -84,6 +86,14 @@ int PtyPair::slave_baud() const {
 bool PtyPair::link_to(const std::string& link_path, std::string* error) const {
   if (slave_path_.empty()) {
     if (error) *error = "pty: link_to('" + link_path + "') before open()";
+    return false;
+  }
+  // The link's folder (e.g. /tmp/splamd-sim) may not exist yet on a fresh machine.
+  const std::filesystem::path parent = std::filesystem::path(link_path).parent_path();
+  std::error_code ec;
+  if (!parent.empty()) std::filesystem::create_directories(parent, ec);
+  if (ec) {
+    if (error) *error = "pty: cannot create the folder of '" + link_path + "': " + ec.message();
     return false;
   }
   const std::string tmp = link_path + ".tmp." + std::to_string(::getpid());

@@ -39,6 +39,7 @@ class PtyPair {
 
   /// Points link_path at slave_path(), atomically replacing an existing link (symlink + rename),
   /// so a client configured with a stable path finds a new pty after the "device" came back.
+  /// Creates the link's folder if missing.
   bool link_to(const std::string& link_path, std::string* error) const;
 
   /// Closes both ends (clients see kDisconnected).

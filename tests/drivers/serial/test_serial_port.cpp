@@ -330,3 +330,21 @@ TEST_CASE("serial: reopen after the device came back on a new pty behind the sam
   CHECK(read_port_n(port, 3) == "ack");
   std::filesystem::remove(link);
 }
+
+TEST_CASE("serial: link_to creates the link's folder and replaces an old link", "[drivers][serial]") {
+  const std::filesystem::path dir = temp_link("linkdir");
+  std::filesystem::remove_all(dir);
+  const std::string link = (dir / "sub" / "p3dx").string();
+  std::string err;
+  PtyPair a, b;
+  REQUIRE(a.open(&err));
+  REQUIRE(b.open(&err));
+  REQUIRE(a.link_to(link, &err));
+  CHECK(std::filesystem::read_symlink(link) == a.slave_path());
+  REQUIRE(b.link_to(link, &err));
+  CHECK(std::filesystem::read_symlink(link) == b.slave_path());
+  std::filesystem::remove_all(dir);
+  PtyPair closed;
+  CHECK_FALSE(closed.link_to(link, &err));
+  CHECK(err.find("before open") != std::string::npos);
+}
