@@ -285,7 +285,7 @@ std::size_t ScanParams::value_count() const {
 
 bool parse_echo(std::string_view line, Echo* out) {
   *out = Echo{};
-  if (line.size() < 2 || line.size() > 64) return false;
+  if (line.empty() || line.size() > 64) return false;
   for (char c : line)
     if (!is_printable(c)) return false;
   out->text = line;
@@ -293,9 +293,12 @@ bool parse_echo(std::string_view line, Echo* out) {
   if (const auto semi = line.find(';'); semi != std::string_view::npos) {
     out->tag = line.substr(semi + 1);
     body = line.substr(0, semi);
-    if (!valid_tag(out->tag)) return false;
+    out->tag_valid = valid_tag(out->tag);
   }
-  if (body.size() < 2) return false;
+  if (body.size() < 2) {
+    out->params = body;
+    return true;  // kUnknown, not well formed: believable only with a rejection status
+  }
   if (body.substr(0, 7) == "SCIP2.0") {
     out->command = Command::kScip20;
     out->params = body.substr(7);
@@ -395,6 +398,7 @@ ReplyError parse_reply(std::string_view block, Reply* out) {
   if (r.echo.command == Command::kUnknown && r.kind != StatusKind::kRejected) return ReplyError::kNoEcho;
   if (!r.echo.well_formed && r.kind != StatusKind::kRejected && r.kind != StatusKind::kParameterError)
     return ReplyError::kNoEcho;
+  if (!r.echo.tag_valid && r.kind != StatusKind::kRejected) return ReplyError::kNoEcho;
   if (r.kind == StatusKind::kInvalid) return ReplyError::kBadStatus;
 
   const Command c = r.echo.command;

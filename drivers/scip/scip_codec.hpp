@@ -107,6 +107,7 @@ struct Echo {
   ScanParams scan;          // valid when has_scan_params
   bool has_scan_params = false;
   int tm_mode = -1;         // TM0/1/2
+  bool tag_valid = true;    // false: the tag breaks SCIP's rules (only a 0G/0H reply echoes that)
   /// Parameters have exactly the command's format (MD 13 digits, GD 10, TM/HS 1, CR/DB 2, SS 6,
   /// none for the rest). Only a parameter-error or rejection reply may echo anything else.
   bool well_formed = false;
