@@ -5,7 +5,8 @@
 //   p3dx-sim [--world FILE] [--subclass p3dx|p3dx-sh] [--link PATH] [--tcp PORT]
 //
 // --link makes PATH a symlink to the pty (a stable name, like a udev rule would give).
-// --tcp is not implemented yet: it is refused with a message rather than silently ignored.
+// --tcp PORT also serves ARCOS on TCP (127.0.0.1, as MobileSim on 8101): one client at a time,
+// the same controller as the pty.
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
@@ -28,7 +29,7 @@ volatile std::sig_atomic_t g_stop = 0;
 void on_signal(int) { g_stop = 1; }
 
 int usage(const char* why) {
-  std::fprintf(stderr, "p3dx-sim: %s\nusage: p3dx-sim [--world FILE] [--subclass p3dx|p3dx-sh] [--link PATH]\n", why);
+  std::fprintf(stderr, "p3dx-sim: %s\nusage: p3dx-sim [--world FILE] [--subclass p3dx|p3dx-sh] [--link PATH] [--tcp PORT]\n", why);
   return 2;
 }
 
@@ -37,6 +38,7 @@ int usage(const char* why) {
 int main(int argc, char** argv) {
   using namespace splam;
   std::string world_path, subclass = "p3dx-sh", link;
+  int tcp_port = -1;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto value = [&]() -> const char* { return i + 1 < argc ? argv[++i] : nullptr; };
@@ -53,7 +55,11 @@ int main(int argc, char** argv) {
       if (!v) return usage("--link needs a path");
       link = v;
     } else if (a == "--tcp") {
-      return usage("--tcp is not supported by this build (pty only)");
+      const char* v = value();
+      char* end = nullptr;
+      const long port = v ? std::strtol(v, &end, 10) : -1;
+      if (!v || *end != '\0' || port < 0 || port > 65535) return usage("--tcp needs a port 0..65535");
+      tcp_port = static_cast<int>(port);
     } else if (a == "-h" || a == "--help") {
       usage("an emulated P3DX on a pty");
       return 0;
@@ -93,12 +99,17 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "p3dx-sim: %s\n", err.c_str());
     return 1;
   }
+  if (tcp_port >= 0 && !server.listen_tcp(tcp_port, &err)) {
+    std::fprintf(stderr, "p3dx-sim: %s\n", err.c_str());
+    return 1;
+  }
   std::printf("%s\n", server.slave_path().c_str());
   std::fflush(stdout);
   const core::Pose2 s = world->start();
   std::fprintf(stderr, "p3dx-sim: %s (%s) in world '%s' at (%.3f, %.3f, %.3f)%s%s\n",
                server.slave_path().c_str(), subclass.c_str(), world->name().c_str(), s.x_m, s.y_m,
                s.th_rad, link.empty() ? "" : ", link ", link.c_str());
+  if (tcp_port >= 0) std::fprintf(stderr, "p3dx-sim: ARCOS also on tcp 127.0.0.1:%d\n", server.tcp_port());
 
   rt::MonotonicClock clock;
   hil::p3dx::P3dxRealtimeRunner runner(server, clock);

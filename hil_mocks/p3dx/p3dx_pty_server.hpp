@@ -37,14 +37,26 @@ class P3dxPtyServer {
 
   std::uint64_t bytes_dropped() const { return dropped_; }
 
+  /// Also serves ARCOS on TCP (as MobileSim does on 8101): one client at a time; its bytes go to
+  /// the same controller and the controller's output goes to both wires. port 0 picks a free one.
+  bool listen_tcp(int port, std::string* error);
+  /// The bound TCP port, or 0.
+  int tcp_port() const { return tcp_port_; }
+  bool tcp_client_connected() const { return tcp_client_fd_ >= 0; }
+  ~P3dxPtyServer();
+
  private:
   void drain_input(int wait_ms);
   std::size_t flush_output();
 
   P3dxEmulator& emu_;
   drivers::PtyPair pty_;
+  void poll_tcp(TimeNs now_ns);
+  void close_tcp_client();
+
   std::vector<std::uint8_t> in_, out_;
   std::uint64_t dropped_ = 0;
+  int tcp_listen_fd_ = -1, tcp_client_fd_ = -1, tcp_port_ = 0;
 };
 
 /// Runs a P3dxPtyServer on its own thread against a clock (MonotonicClock for p3dx-sim).
