@@ -1,0 +1,155 @@
+// The client's handshake against a scripted robot on a pty (not the emulator): a lost reply is
+// retried, an out-of-sequence reply restarts at SYNC0, an unknown subclass is refused.
+#include <catch2/catch.hpp>
+
+#include <poll.h>
+
+#include <string>
+#include <vector>
+
+#include "drivers/arcos/arcos_client.hpp"
+#include "drivers/arcos/arcos_codec.hpp"
+#include "drivers/serial/pty.hpp"
+
+namespace arcos = splam::drivers::arcos;
+using splam::drivers::PtyPair;
+
+namespace {
+
+constexpr arcos::TimeNs kMs = 1'000'000;
+
+struct ScriptedRobot {
+  PtyPair pty;
+  arcos::PacketParser parser;
+  std::string subclass = "p3dx";
+  int sync0_seen = 0;
+  bool open = false;
+  arcos::TimeNs next_sip = 0;
+  std::vector<std::uint8_t> received;  // command numbers
+
+  void reply(std::uint8_t type, const std::vector<std::uint8_t>& data = {}) {
+    arcos::Frame f;
+    arcos::encode_raw(type, data, f);
+    pty.write_master(f.view(), 100);
+  }
+  void on_command(const arcos::Packet& p) {
+    received.push_back(p.type);
+    if (open) return;
+    switch (p.type) {
+      case 0:
+        ++sync0_seen;
+        if (sync0_seen == 1) return;          // lost: the client must retry
+        if (sync0_seen == 2) { reply(1); return; }  // out of sequence: the client must restart
+        reply(0);
+        return;
+      case 1:
+        if (!p.view().empty() || received.size() > 4) {
+          // OPEN (ARIA style, with argument) after the SYNCs
+          bool synced = false;
+          for (std::size_t i = 0; i + 1 < received.size(); ++i) synced |= received[i] == 2;
+          if (synced) { open = true; return; }
+        }
+        reply(1);
+        return;
+      case 2: {
+        std::vector<std::uint8_t> d;
+        for (const std::string& s : {std::string("scripted"), std::string("Pioneer"), subclass}) {
+          d.insert(d.end(), s.begin(), s.end());
+          d.push_back(0);
+        }
+        reply(2, d);
+        return;
+      }
+      default: return;
+    }
+  }
+  void pump(arcos::TimeNs now) {
+    std::uint8_t buf[256];
+    for (;;) {
+      const auto r = pty.read_master(buf, 0);
+      if (r.status != splam::drivers::IoStatus::kOk || r.bytes == 0) break;
+      std::span<const std::uint8_t> in(buf, r.bytes);
+      arcos::Packet p;
+      for (;;) {
+        bool got = false;
+        in = in.subspan(parser.feed(in, p, got));
+        if (got) on_command(p);
+        if (!got && in.empty()) break;
+      }
+    }
+    if (open && now >= next_sip) {
+      std::vector<std::uint8_t> sip(19, 0);
+      sip[10] = 120;  // 12.0 V
+      reply(0x32, sip);
+      next_sip = now + 100 * kMs;
+    }
+  }
+};
+
+bool run(ScriptedRobot& robot, arcos::ArcosClient& c, arcos::TimeNs& now, int max_ticks) {
+  for (int i = 0; i < max_ticks; ++i) {
+    now += 10 * kMs;
+    robot.pump(now);
+    pollfd p{c.port_fd(), POLLIN, 0};
+    if (c.port_fd() >= 0) ::poll(&p, 1, 2);
+    c.step(now);
+    pollfd m{robot.pty.master_fd(), POLLIN, 0};
+    ::poll(&m, 1, 2);
+    if (c.state() == arcos::ClientState::kActive) return true;
+    if (c.state() == arcos::ClientState::kInactive) return false;
+  }
+  return false;
+}
+
+}  // namespace
+
+TEST_CASE("arcos handshake: lost reply retried, out-of-sequence reply restarts at SYNC0", "[drivers][arcos]") {
+  ScriptedRobot robot;
+  std::string err;
+  REQUIRE(robot.pty.open(&err));
+  arcos::ArcosClient c;
+  arcos::ArcosParams p;
+  p.port = robot.pty.slave_path();
+  REQUIRE(c.configure(p, &err) == arcos::ArcosStatus::kOk);
+  arcos::TimeNs now = 0;
+  REQUIRE(c.activate(now, &err) == arcos::ArcosStatus::kOk);
+  REQUIRE(run(robot, c, now, 500));
+  CHECK(robot.sync0_seen >= 3);
+  CHECK(c.stats().handshake_restarts >= 2);  // one timeout, one out-of-sequence reply
+  CHECK(c.identity().name == "scripted");
+  CHECK(c.factors().dist_conv_mm == 0.485);
+  // The timeout cost one sync_reply_timeout_ms, not more.
+  CHECK(now <= 2 * p.sync_reply_timeout_ms * kMs);
+  for (int i = 0; i < 30; ++i) {
+    now += 10 * kMs;
+    robot.pump(now);
+    ::poll(nullptr, 0, 1);
+    c.step(now);
+  }
+  CHECK(c.robot().battery_v == Approx(12.0));
+  CHECK(c.state() == arcos::ClientState::kActive);
+}
+
+TEST_CASE("arcos handshake: an unknown subclass is refused, a configured one overrides", "[drivers][arcos]") {
+  for (bool configured : {false, true}) {
+    ScriptedRobot robot;
+    robot.subclass = "box";
+    std::string err;
+    REQUIRE(robot.pty.open(&err));
+    arcos::ArcosClient c;
+    arcos::ArcosParams p;
+    p.port = robot.pty.slave_path();
+    if (configured) p.subclass = "p3dx-sh";
+    REQUIRE(c.configure(p, &err) == arcos::ArcosStatus::kOk);
+    arcos::TimeNs now = 0;
+    REQUIRE(c.activate(now, &err) == arcos::ArcosStatus::kOk);
+    const bool active = run(robot, c, now, 500);
+    CHECK(active == configured);
+    if (!configured) {
+      CHECK(c.state() == arcos::ClientState::kInactive);
+      CHECK((c.take_events() & arcos::kEventUnknownSubclass) != 0);
+    } else {
+      CHECK(c.factors().dist_conv_mm == 1.0);
+    }
+  }
+}
