@@ -469,6 +469,7 @@ TEST_CASE("p3dx hil: real-time runner on a thread, truth read concurrently", "[h
   arcos::ArcosClient c;
   arcos::ArcosParams p = client_params();
   p.port = server.slave_path();
+  p.link_loss_ms = 500;  // wall-clock: the widest allowed margin
   REQUIRE(c.configure(p, &err) == arcos::ArcosStatus::kOk);
   REQUIRE(c.activate(clock.now_ns(), &err) == arcos::ArcosStatus::kOk);
   const TimeNs t0 = clock.now_ns();

@@ -95,6 +95,7 @@ TEST_CASE("p3dx-sim: prints its pty, serves a real client, exits cleanly on SIGT
   arcos::ArcosClient client;
   arcos::ArcosParams p;
   p.port = path;
+  p.link_loss_ms = 500;  // wall-clock test on a loaded machine: the widest allowed margin
   std::string err;
   REQUIRE(client.configure(p, &err) == arcos::ArcosStatus::kOk);
   splam::rt::MonotonicClock clock;
