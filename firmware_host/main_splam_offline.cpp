@@ -4,11 +4,16 @@
 #include <unistd.h>
 
 #include <charconv>
+#include <cmath>
+#include <filesystem>
+#include <optional>
 #include <cstdio>
 #include <cstdlib>
 #include <string>
 #include <vector>
 
+#include "firmware_host/common/paths.hpp"
+#include "firmware_host/config/config.hpp"
 #include "firmware_host/eval/offline.hpp"
 #include "firmware_host/eval/relations.hpp"
 
@@ -45,6 +50,8 @@ int main(int argc, char** argv) {
   using namespace splam::host;
   eval::OfflineOptions opt;
   std::string relations;
+  std::optional<io::BeamAngleConvention> flag_angles;
+  std::optional<double> flag_no_return, flag_offset;
   bool progress = true;
   std::vector<std::string> args(argv + 1, argv + argc);
   auto value = [&](std::size_t& i, const char* name) -> const std::string* {
@@ -73,9 +80,9 @@ int main(int argc, char** argv) {
     } else if (a == "--beam-angles") {
       if (!(v = value(i, "--beam-angles"))) return 2;
       if (*v == "carmen")
-        opt.carmen.angles = io::BeamAngleConvention::kCarmenStep;
+        flag_angles = io::BeamAngleConvention::kCarmenStep;
       else if (*v == "even")
-        opt.carmen.angles = io::BeamAngleConvention::kEvenSpread;
+        flag_angles = io::BeamAngleConvention::kEvenSpread;
       else {
         std::fprintf(stderr, "splam-offline: --beam-angles takes carmen or even, not '%s'\n", v->c_str());
         return 2;
@@ -86,14 +93,14 @@ int main(int argc, char** argv) {
         std::fprintf(stderr, "splam-offline: --no-return needs a positive number of metres, not '%s'\n", v->c_str());
         return 2;
       }
-      opt.carmen.no_return_threshold_m = d;
+      flag_no_return = d;
     } else if (a == "--laser-offset") {
       if (!(v = value(i, "--laser-offset"))) return 2;
       if (!parse_double(*v, d) || std::abs(d) > 2.0) {
         std::fprintf(stderr, "splam-offline: --laser-offset needs metres in [-2, 2], not '%s'\n", v->c_str());
         return 2;
       }
-      opt.carmen.laser_offset_x_m = d;
+      flag_offset = d;
     } else if (a == "--known-poses") {
       opt.known_poses = true;
     } else if (a == "--odometry") {
@@ -122,6 +129,23 @@ int main(int argc, char** argv) {
     return 2;
   }
   opt.progress = progress && ::isatty(STDERR_FILENO);
+
+  // Config: the given file, else the default splamd.toml where installed; flags override it.
+  const std::filesystem::path config_file =
+      opt.config_source.empty() ? config_path("splamd.toml") : std::filesystem::path(opt.config_source);
+  if (!opt.config_source.empty() || std::filesystem::exists(config_file)) {
+    try {
+      const SplamConfig cfg = load_config(config_file);
+      opt.carmen = cfg.carmen;
+      opt.config_source = config_file.string();
+    } catch (const ConfigError& e) {
+      std::fprintf(stderr, "splam-offline: %s\n", e.what());
+      return 2;
+    }
+  }
+  if (flag_angles) opt.carmen.angles = *flag_angles;
+  if (flag_no_return) opt.carmen.no_return_threshold_m = *flag_no_return;
+  if (flag_offset) opt.carmen.laser_offset_x_m = *flag_offset;
 
   eval::OfflineResult res;
   if (!eval::run_offline(opt, res)) {

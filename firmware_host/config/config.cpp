@@ -16,6 +16,7 @@ SplamConfig read_all(const toml::table& doc, const std::string& name) {
   SplamConfig c;
   TableReader root(doc, name, "");
   read_into(root, "arcos", c.arcos);
+  read_into(root, "carmen", c.carmen);
   read_into(root, "log", c.log);
   read_into(root, "rt", c.rt);
   read_into(root, "serial", c.serial);

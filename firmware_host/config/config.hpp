@@ -11,6 +11,7 @@
 #include "drivers/arcos/arcos_params.hpp"
 #include "drivers/serial/serial_config.hpp"
 #include "firmware_host/config/toml_reader.hpp"
+#include "firmware_host/io/carmen_log.hpp"
 #include "rt/log_config.hpp"
 #include "rt/rt_config.hpp"
 
@@ -18,12 +19,14 @@ namespace splam::host {
 
 struct SplamConfig {
   drivers::arcos::ArcosParams arcos;  // [arcos] (port/baud from [serial.arcos])
+  io::CarmenSettings carmen;          // [carmen] (splam-offline's log reading)
   rt::LogConfig log;              // [log]
   rt::RtConfig rt;                // [rt]
   drivers::SerialConfig serial;   // [serial]
 };
 
 void read_section(TableReader& t, drivers::arcos::ArcosParams& out);  // section_arcos.cpp
+void read_section(TableReader& t, io::CarmenSettings& out);  // io/section_carmen.cpp
 void read_section(TableReader& t, rt::LogConfig& out);          // section_log.cpp
 void read_section(TableReader& t, rt::RtConfig& out);           // section_rt.cpp
 void read_section(TableReader& t, drivers::SerialConfig& out);  // section_serial.cpp

@@ -8,7 +8,9 @@
 #include <nlohmann/json.hpp>
 #include <numbers>
 #include <sstream>
+#include <sys/wait.h>
 
+#include "firmware_host/config/config.hpp"
 #include "firmware_host/eval/offline.hpp"
 #include "firmware_host/io/carmen_log.hpp"
 #include "rt/alloc_counter.hpp"
@@ -16,6 +18,7 @@
 
 namespace fs = std::filesystem;
 using namespace splam::host;
+using splam::host::ConfigError;
 using splam::core::Pose2;
 
 namespace {
@@ -227,4 +230,42 @@ TEST_CASE("splam-offline executable runs and says so for a GMapping-corrected lo
   CHECK(out.find("mapping from the log's given poses") != std::string::npos);
   CHECK(out.find("scans 488") != std::string::npos);
   CHECK(fs::exists(dir / "map.svg"));
+}
+
+TEST_CASE("the [carmen] config section sets the log reading and rejects bad values", "[host][offline]") {
+  const auto cfg = load_config_string(
+      "[carmen]\nbeam_angles = \"even\"\nno_return_threshold_m = 60.0\nlaser_offset_x_m = -0.04\n", "t.toml");
+  CHECK(cfg.carmen.angles == io::BeamAngleConvention::kEvenSpread);
+  CHECK(cfg.carmen.no_return_threshold_m == 60.0);
+  REQUIRE(cfg.carmen.laser_offset_x_m.has_value());
+  CHECK(*cfg.carmen.laser_offset_x_m == -0.04);
+  const auto defaults = load_config_string("", "empty.toml");
+  CHECK(defaults.carmen.angles == io::BeamAngleConvention::kCarmenStep);
+  CHECK(defaults.carmen.no_return_threshold_m == 50.0);
+  CHECK_FALSE(defaults.carmen.laser_offset_x_m.has_value());  // detected per log
+  CHECK_THROWS_AS(load_config_string("[carmen]\nbeam_angles = \"csm\"\n", "bad.toml"), ConfigError);
+  CHECK_THROWS_AS(load_config_string("[carmen]\nno_return_m = 50.0\n", "typo.toml"), ConfigError);
+}
+
+TEST_CASE("splam-offline refuses a bad config file naming it", "[host][offline]") {
+  const fs::path dir = temp_dir("badcfg");
+  {
+    std::ofstream f(dir / "bad.toml");
+    f << "[carmen]\nbeam_angles = 3\n";
+    std::ofstream l(dir / "room.clf");
+    l << synthetic_log(5, false);
+  }
+  const fs::path exe = splam::test::binary_dir() / "bin" / "splam-offline";
+  REQUIRE(fs::exists(exe));
+  const std::string cmd = exe.string() + " --carmen " + (dir / "room.clf").string() + " --out " +
+                          (dir / "out").string() + " --config " + (dir / "bad.toml").string() + " 2>&1";
+  FILE* pipe = ::popen(cmd.c_str(), "r");
+  REQUIRE(pipe != nullptr);
+  std::string out;
+  char buf[512];
+  while (std::fgets(buf, sizeof buf, pipe) != nullptr) out += buf;
+  const int status = ::pclose(pipe);
+  CHECK(WEXITSTATUS(status) == 2);
+  CHECK(out.find("bad.toml") != std::string::npos);
+  CHECK(out.find("beam_angles") != std::string::npos);
 }
