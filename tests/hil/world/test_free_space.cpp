@@ -4,6 +4,7 @@
 #include <numbers>
 
 #include "hil_mocks/world/free_space.hpp"
+#include "hil_mocks/world/tour.hpp"
 #include "rt/alloc_counter.hpp"
 #include "tests/hil/world/world_test_util.hpp"
 
@@ -102,4 +103,34 @@ TEST_CASE("coverage grows as beams are cast and stays within 0 and 1", "[hil][wo
   CHECK(scope.count() == 0);
   full.reset();
   CHECK(full.covered_count() == 0u);
+}
+
+TEST_CASE("the URG sees structure everywhere on the tours and a wall is near everywhere", "[hil][world]") {
+  // The localization tests need walls in view: at every scan along every tour (every 0.25 m,
+  // heading along the leg) at least a quarter of the URG-04LX beams (5.6 m) return, and from every reachable place
+  // (sampled every 0.5 m) some wall is within 3.5 m.
+  for (const char* name : {"corridors", "rotunda", "office"}) {
+    INFO(name);
+    const auto dir = splam::test::source_dir() / "config";
+    const World w = World::load_file(dir / "worlds" / (std::string(name) + ".json"));
+    const auto tour = splam::hil::load_tour_file(dir / "tours" / (std::string(name) + "-tour.json"));
+    double worst = 1.0, worst_s = 0.0;
+    for (double s = 0.0; s <= tour.length_m(); s += 0.25) {
+      const Vec2 p = tour.point_at(s);
+      const double th = tour.heading_at(s);
+      int hits = 0;
+      for (int b = 0; b < 682; ++b) hits += w.ray_cast(p, th - 2.0857 + b * 0.00613, 5.6).has_value();
+      if (hits / 682.0 < worst) worst = hits / 682.0, worst_s = s;
+    }
+    const Vec2 wp = tour.point_at(worst_s);
+    INFO("worst fraction of beams returning " << worst << " at s = " << worst_s << " m (" << wp.x() << ", "
+                                              << wp.y() << ")");
+    CHECK(worst >= 0.25);
+    const FreeSpace fs = FreeSpace::compute(w);
+    double max_clear = 0.0;
+    for (int j = fs.j0(); j < fs.j0() + fs.ny(); j += 10)
+      for (int i = fs.i0(); i < fs.i0() + fs.nx(); i += 10)
+        if (fs.reachable(i, j)) max_clear = std::max(max_clear, w.clearance_m(FreeSpace::cell_center(i, j)));
+    CHECK(max_clear <= 3.5);
+  }
 }
