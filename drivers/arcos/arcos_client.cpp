@@ -58,6 +58,8 @@ std::string ArcosParams::validate() const {
   if (!subclass.empty() && !factors_for_subclass(subclass, f)) {
     return bad("subclass", "\"" + subclass + "\"", "unknown (p3dx or p3dx-sh)");
   }
+  if (dist_conv_mm < 0.0 || dist_conv_mm > 10.0) return bad("dist_conv_mm", std::to_string(dist_conv_mm), "must be 0 (subclass) or in (0, 10]");
+  if (angle_conv_rad < 0.0 || angle_conv_rad > 0.1) return bad("angle_conv_rad", std::to_string(angle_conv_rad), "must be 0 (subclass) or in (0, 0.1]");
   if (!(max_vel_mps > 0.0 && max_vel_mps <= 2.2)) return bad("max_vel_mps", std::to_string(max_vel_mps), "must be in (0, 2.2]");
   if (!(max_rotvel_dps > 0.0 && max_rotvel_dps <= 500.0)) return bad("max_rotvel_dps", std::to_string(max_rotvel_dps), "must be in (0, 500]");
   if (cmd_timeout_ms < 50 || cmd_timeout_ms > 10000) return bad("cmd_timeout_ms", std::to_string(cmd_timeout_ms), "must be in [50, 10000]");
@@ -267,6 +269,8 @@ void ArcosClient::on_handshake_packet(const Packet& p, TimeNs now_ns) {
     state_ = ClientState::kInactive;  // a configuration problem: retrying will not help
     return;
   }
+  if (params_.dist_conv_mm > 0.0) factors_.dist_conv_mm = params_.dist_conv_mm;
+  if (params_.angle_conv_rad > 0.0) factors_.angle_conv_rad = params_.angle_conv_rad;
   send_int(Cmd::kOpen, 1);
   send_int(Cmd::kSonar, params_.sonar ? 1 : 0);
   if (params_.request_config) send_int(Cmd::kConfig, 1);

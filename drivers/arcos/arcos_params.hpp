@@ -10,6 +10,10 @@ struct ArcosParams {
   std::string port = "/dev/ttyUSB0";
   int baud = 9600;
   std::string subclass;            // empty: trust the robot's SYNC2 reply
+  // Overrides of the subclass's conversion factors (0: the subclass's value), for a robot whose
+  // firmware disagrees with the protocol page.
+  double dist_conv_mm = 0.0;
+  double angle_conv_rad = 0.0;
   double max_vel_mps = 0.7;        // commands are clamped to these
   double max_rotvel_dps = 100.0;
   int cmd_timeout_ms = 600;

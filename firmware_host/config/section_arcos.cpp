@@ -8,6 +8,9 @@ namespace splam::host {
 void read_section(TableReader& t, drivers::arcos::ArcosParams& out) {
   // "" (auto): the factors of the subclass the robot names in its SYNC2 reply.
   t.get_choice("subclass", out.subclass, {"", "p3dx", "p3dx-sh"});
+  // 0: the subclass's factor (ARCOS.md 1.7); set only if the robot disagrees.
+  t.get("dist_conv_mm", out.dist_conv_mm, 0.0, 10.0);
+  t.get("angle_conv_rad", out.angle_conv_rad, 0.0, 0.1);
   t.get("max_vel_mps", out.max_vel_mps, 0.01, 2.2);
   t.get("max_rotvel_dps", out.max_rotvel_dps, 1.0, 500.0);
   t.get("cmd_timeout_ms", out.cmd_timeout_ms, 50, 10'000);

@@ -22,6 +22,8 @@ TEST_CASE("arcos config: every key is read", "[drivers][arcos]") {
   const host::SplamConfig c = host::load_config_string(R"(
 [arcos]
 subclass = "p3dx"
+dist_conv_mm = 0.5
+angle_conv_rad = 0.0015
 max_vel_mps = 0.5
 max_rotvel_dps = 45.0
 cmd_timeout_ms = 800
@@ -36,6 +38,8 @@ sonar = false
 )", "t.toml");
   const auto& a = c.arcos;
   CHECK(a.subclass == "p3dx");
+  CHECK(a.dist_conv_mm == 0.5);
+  CHECK(a.angle_conv_rad == 0.0015);
   CHECK(a.max_vel_mps == 0.5);
   CHECK(a.max_rotvel_dps == 45.0);
   CHECK(a.cmd_timeout_ms == 800);

@@ -153,3 +153,25 @@ TEST_CASE("arcos handshake: an unknown subclass is refused, a configured one ove
     }
   }
 }
+
+TEST_CASE("arcos handshake: configured conversion factors override the subclass's", "[drivers][arcos]") {
+  ScriptedRobot robot;
+  std::string err;
+  REQUIRE(robot.pty.open(&err));
+  arcos::ArcosClient c;
+  arcos::ArcosParams p;
+  p.port = robot.pty.slave_path();
+  p.dist_conv_mm = 0.5;
+  p.angle_conv_rad = 0.0015;
+  REQUIRE(c.configure(p, &err) == arcos::ArcosStatus::kOk);
+  arcos::TimeNs now = 0;
+  REQUIRE(c.activate(now, &err) == arcos::ArcosStatus::kOk);
+  REQUIRE(run(robot, c, now, 500));
+  CHECK(c.factors().dist_conv_mm == 0.5);
+  CHECK(c.factors().angle_conv_rad == 0.0015);
+  CHECK(c.factors().vel_conv_mmps == 1.0);
+  p.dist_conv_mm = -1.0;
+  arcos::ArcosClient bad;
+  CHECK(bad.configure(p, &err) == arcos::ArcosStatus::kBadParams);
+  CHECK(err.find("dist_conv_mm") != std::string::npos);
+}
