@@ -170,6 +170,14 @@ bool CarmenReader::stamp(std::size_t token, CarmenStamp& s) {
   const auto [b, e] = tokens_[token];
   const std::string_view t(line_.data() + b, e - b);
   if (t.size() >= s.text.size() || !parse_stamp_ns(t, s.ns) || !parse_double(t, s.s)) {
+    // Exponent notation ("1.57774e-52", seen in GMapping-corrected ODOM lines): via the double.
+    if (t.size() < s.text.size() && parse_double(t, s.s) && std::abs(s.s) < 9.0e9 &&
+        t.find_first_of("eE") != std::string_view::npos) {
+      s.ns = std::llround(s.s * 1e9);
+      std::memcpy(s.text.data(), t.data(), t.size());
+      s.text[t.size()] = '\0';
+      return true;
+    }
     issue("bad ipc_timestamp '" + std::string(t) + "' (field " + std::to_string(token + 1) + ")");
     return false;
   }

@@ -134,13 +134,17 @@ TEST_CASE("carmen reader reports malformed lines with file and line number and k
               "FLASER 3 1.0 2.0 0 0 0 0 0 0 1.0 h 1.0\n"          // too few fields
               "FLASER 2 1.0 abc 0 0 0 0 0 0 2.0 h 2.0\n"          // bad range
               "ODOM 1 2 3 0 0 0 notatime h 3.0\n"                 // bad timestamp
-              "ODOM 1 2 0.5 0 0 0 4.0 h 4.0\n");                  // good
+              "ODOM 1 2 0.5 0 0 0 4.0 h 4.0\n"                    // good
+              "ODOM 1 2 0.5 0 0 0 1.5e-3 h 1.5e-3\n");           // good: exponent stamp (GMapping logs)
   CarmenReader reader;
   REQUIRE(reader.open(p));
   CarmenRecord r;
   REQUIRE(reader.next(r));
   CHECK(r.kind == CarmenKind::kOdom);
   CHECK(r.line_number == 4);
+  REQUIRE(reader.next(r));
+  CHECK(r.ipc_timestamp.ns == 1'500'000);
+  CHECK(r.ipc_timestamp.view() == "1.5e-3");
   CHECK_FALSE(reader.next(r));
   REQUIRE(reader.issue_count() == 3);
   CHECK(reader.issues()[0].line_number == 1);
@@ -258,4 +262,23 @@ TEST_CASE("carmen reader reads the real ACES and FR clinic logs without issues",
   CHECK(n180 == 5169);
   CHECK(n181 == 1748);
   CHECK(reader2.laser_offset_x_m() == Approx(0.22));
+}
+
+TEST_CASE("carmen reader reads every GMapping-corrected log without issues", "[host][io][data]") {
+  for (const char* name : {"acapulco", "aces", "edmonton", "fhw", "freiburg-079"}) {
+    const fs::path p = splam::test::shared_file_or_skip(std::string("carmen/gmapping-corrected/") + name +
+                                                        "-corrected.log.gz");
+    CarmenReader reader;
+    REQUIRE(reader.open(p));
+    CarmenRecord r;
+    std::uint64_t params = 0;
+    while (reader.next(r)) params += r.kind == CarmenKind::kParam;
+    INFO(name << ": " << (reader.issues().empty() ? std::string() : reader.issues().front().to_string()));
+    CHECK(reader.issue_count() == 0);
+    CHECK(reader.flaser_count() > 300);
+    if (std::string(name) == "freiburg-079") {
+      CHECK(reader.laser_offset_x_m() == Approx(-0.04));
+      CHECK(reader.laser_offset_source() == "PARAM");
+    }
+  }
 }
