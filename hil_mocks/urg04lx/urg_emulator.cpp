@@ -84,7 +84,7 @@ UrgEmulator::UrgEmulator(UrgEmulatorConfig config, const World* world, PoseAt po
 void UrgEmulator::power_cycle(rt::TimeNs now_ns) {
   power_on_ns_ = now_ns;
   last_now_ns_ = now_ns;
-  timer_zero_ns_ = now_ns;
+  timer_zero_ns_ = now_ns - config_.timer_phase_ns % rt::kNsPerMs;
   timer_base_ms_ = config_.timer_start_ms % kTimerModulus;
   scip2_ = !config_.boot_in_scip11;
   laser_on_ = false;

@@ -31,6 +31,8 @@ struct UrgEmulatorConfig {
   std::uint32_t timer_start_ms = 0;
   /// Sensor clock rate error in parts per million (its ms tick against true time).
   double clock_drift_ppm = 0.0;
+  /// Where in its ms tick the timer is at power-on (the motor's phase is not tied to the timer).
+  rt::TimeNs timer_phase_ns = 370 * rt::kNsPerUs;
   /// Strings of the real VV reply (FW 3.1.00). FW >= 3.2 enables HS, >= 3.3 enables DB.
   std::string serial = "H0614967";
   std::string firmware = "3.1.00(18/Jan./2007)";
