@@ -1,5 +1,7 @@
 #include "firmware_host/io/run_outputs.hpp"
 
+#include "firmware_host/svg/svg_writer.hpp"
+
 #include <zlib.h>
 
 #include <algorithm>
@@ -144,14 +146,6 @@ struct Bounds {
   bool empty() const { return !(x1 >= x0 && y1 >= y0); }
 };
 
-/// A round length (1, 2, 5 x 10^k metres) near `target`.
-double nice_length(double target) {
-  const double e = std::pow(10.0, std::floor(std::log10(std::max(target, 1e-3))));
-  for (double m : {1.0, 2.0, 5.0})
-    if (m * e >= target * 0.7) return m * e;
-  return 10.0 * e;
-}
-
 }  // namespace
 
 bool write_map_svg(const fs::path& path, const std::vector<MapSpline>& splines, const SvgLayers& layers,
@@ -172,101 +166,55 @@ bool write_map_svg(const fs::path& path, const std::vector<MapSpline>& splines, 
     b.add(e[1]);
   }
   if (b.empty()) b = Bounds{-1.0, -1.0, 1.0, 1.0};
-  const double margin_m = 1.0;
-  b.x0 -= margin_m;
-  b.y0 -= margin_m;
-  b.x1 += margin_m;
-  b.y1 += margin_m;
-  const double w_m = b.x1 - b.x0, h_m = b.y1 - b.y0;
-  // Readable: the larger side about 1600 px, but never below 4 px or above 100 px per metre.
-  const double scale = std::clamp(1600.0 / std::max(w_m, h_m), 4.0, 100.0);
-  const double legend_h = 120.0;
-  const double W = w_m * scale, H = h_m * scale + legend_h;
-  auto X = [&](double x) { return (x - b.x0) * scale; };
-  auto Y = [&](double y) { return (b.y1 - y) * scale + legend_h; };
-
-  std::FILE* f = std::fopen(path.c_str(), "w");
-  if (f == nullptr) {
-    error = open_error(path);
-    return false;
-  }
-  std::fprintf(f,
-               "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n"
-               "<svg xmlns=\"http://www.w3.org/2000/svg\" version=\"1.1\" width=\"%.0f\" height=\"%.0f\" "
-               "viewBox=\"0 0 %.1f %.1f\">\n",
-               W, H, W, H);
-  std::fprintf(f, "<title>%s</title>\n<rect width=\"100%%\" height=\"100%%\" fill=\"white\"/>\n",
-               layers.title.empty() ? "splamd map" : layers.title.c_str());
-  auto polyline = [&](const std::vector<Vec2>& pts, const char* style, double min_step_px) {
-    if (pts.size() < 2) return;
-    std::fprintf(f, "<polyline %s points=\"", style);
-    double lx = 1e300, ly = 1e300;
-    for (std::size_t i = 0; i < pts.size(); ++i) {
-      const double x = X(pts[i].x()), y = Y(pts[i].y());
-      if (i + 1 < pts.size() && std::hypot(x - lx, y - ly) < min_step_px) continue;
-      std::fprintf(f, "%.1f,%.1f ", x, y);
-      lx = x;
-      ly = y;
-    }
-    std::fputs("\"/>\n", f);
+  const double extent_m = std::max({b.x1 - b.x0, b.y1 - b.y0, 1.0});
+  // Readable: the larger side about 1600 px (4 to 100 px per metre); strokes scale with the extent.
+  const double px_per_m = std::clamp(1600.0 / extent_m, 4.0, 100.0);
+  const double w = std::max(extent_m / 1200.0, 0.01);
+  SvgWriter svg({b.x0, b.y0}, {b.x1, b.y1}, 1.0, px_per_m);
+  const SvgStyle kWorld{"#bbbbbb", 3.0 * w, "none", 1.0, ""};
+  const SvgStyle kSpline{"black", 1.6 * w, "none", 1.0, ""};
+  const SvgStyle kOdo{"#e07020", 1.0 * w, "none", 1.0, std::to_string(6 * w) + " " + std::to_string(4 * w)};
+  const SvgStyle kTrue{"#20a040", 1.4 * w, "none", 1.0, ""};
+  const SvgStyle kEst{"#2050d0", 1.2 * w, "none", 1.0, ""};
+  const SvgStyle kSrt{"#b070c0", 0.7 * w, "none", 1.0, ""};
+  // Paths thinned to about a pixel per vertex: files stay small over long logs.
+  auto thinned = [&](const std::vector<Vec2>& pts) {
+    std::vector<Vec2> out;
+    const double step = 1.0 / px_per_m;
+    for (std::size_t i = 0; i < pts.size(); ++i)
+      if (out.empty() || i + 1 == pts.size() || (pts[i] - out.back()).norm() >= step) out.push_back(pts[i]);
+    return out;
   };
-  const char* kWorld = "fill=\"none\" stroke=\"#bbbbbb\" stroke-width=\"3\"";
-  const char* kSpline = "fill=\"none\" stroke=\"black\" stroke-width=\"1.5\"";
-  const char* kOdo = "fill=\"none\" stroke=\"#e07020\" stroke-width=\"1\" stroke-dasharray=\"4,3\"";
-  const char* kTrue = "fill=\"none\" stroke=\"#20a040\" stroke-width=\"1.5\"";
-  const char* kEst = "fill=\"none\" stroke=\"#2050d0\" stroke-width=\"1.2\"";
-  const char* kSrt = "stroke=\"#b070c0\" stroke-width=\"0.7\"";
-  std::fputs("<g id=\"world\">\n", f);
-  for (const auto& w : layers.world_walls) polyline(w, kWorld, 0.5);
-  std::fputs("</g>\n<g id=\"srt\">\n", f);
-  for (const auto& e : layers.srt_edges)
-    std::fprintf(f, "<line %s x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\"/>\n", kSrt, X(e[0].x()), Y(e[0].y()),
-                 X(e[1].x()), Y(e[1].y()));
-  std::fputs("</g>\n<g id=\"splines\">\n", f);
-  for (const auto& c : curves) polyline(c, kSpline, 0.5);
-  std::fputs("</g>\n<g id=\"odometry\">\n", f);
-  polyline(layers.odometry_path, kOdo, 1.0);
-  std::fputs("</g>\n<g id=\"truth\">\n", f);
-  polyline(layers.true_path, kTrue, 1.0);
-  std::fputs("</g>\n<g id=\"estimate\">\n", f);
-  polyline(layers.estimated_path, kEst, 1.0);
-  std::fputs("</g>\n", f);
-
-  // Legend and scale bar in the band above the map.
-  std::fputs("<g id=\"legend\" font-family=\"sans-serif\" font-size=\"14\">\n", f);
-  struct Item {
-    const char* label;
-    const char* style;
-    bool present;
-  };
-  const Item items[] = {{"map splines", kSpline, !curves.empty()},
-                        {"estimated path", kEst, !layers.estimated_path.empty()},
-                        {"odometry path", kOdo, !layers.odometry_path.empty()},
-                        {"true path", kTrue, !layers.true_path.empty()},
-                        {"true walls", kWorld, !layers.world_walls.empty()},
-                        {"SRT tree", kSrt, !layers.srt_edges.empty()}};
-  double lx = 10.0, ly = 20.0;
-  for (const Item& it : items) {
-    if (!it.present) continue;
-    std::fprintf(f, "<line %s x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\"/>\n", it.style, lx, ly - 5, lx + 30, ly - 5);
-    std::fprintf(f, "<text x=\"%.1f\" y=\"%.1f\">%s</text>\n", lx + 38, ly, it.label);
-    ly += 18.0;
-    if (ly > legend_h - 10) {
-      ly = 20.0;
-      lx += 180.0;
-    }
-  }
-  const double bar_m = nice_length(w_m / 5.0);
-  const double bx = std::max(W - bar_m * scale - 20.0, lx + 200.0), by = 40.0;
-  std::fprintf(f,
-               "<line x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\" stroke=\"black\" stroke-width=\"3\"/>\n"
-               "<text x=\"%.1f\" y=\"%.1f\">%g m</text>\n",
-               bx, by, bx + bar_m * scale, by, bx, by + 20.0, bar_m);
-  if (!layers.title.empty()) std::fprintf(f, "<text x=\"%.1f\" y=\"%.1f\">%s</text>\n", bx, by + 45.0, layers.title.c_str());
-  std::fputs("</g>\n</svg>\n", f);
-  const bool ok = std::ferror(f) == 0;
-  if (std::fclose(f) != 0 || !ok) {
-    error = open_error(path);
+  svg.begin_group("world");
+  for (const auto& wall : layers.world_walls) svg.polyline(wall, kWorld);
+  svg.end_group();
+  svg.begin_group("srt");
+  for (const auto& e : layers.srt_edges) svg.line(e[0], e[1], kSrt);
+  svg.end_group();
+  svg.begin_group("splines");
+  for (const auto& c : curves) svg.polyline(c, kSpline);
+  svg.end_group();
+  svg.begin_group("odometry");
+  if (layers.odometry_path.size() >= 2) svg.polyline(thinned(layers.odometry_path), kOdo);
+  svg.end_group();
+  svg.begin_group("truth");
+  if (layers.true_path.size() >= 2) svg.polyline(thinned(layers.true_path), kTrue);
+  svg.end_group();
+  svg.begin_group("estimate");
+  if (layers.estimated_path.size() >= 2) svg.polyline(thinned(layers.estimated_path), kEst);
+  svg.end_group();
+  if (!curves.empty()) svg.legend("map splines", kSpline);
+  if (!layers.estimated_path.empty()) svg.legend("estimated path", kEst);
+  if (!layers.odometry_path.empty()) svg.legend("odometry path", kOdo);
+  if (!layers.true_path.empty()) svg.legend("true path", kTrue);
+  if (!layers.world_walls.empty()) svg.legend("true walls", kWorld);
+  if (!layers.srt_edges.empty()) svg.legend("SRT tree", kSrt);
+  svg.scale_bar();
+  if (!layers.title.empty()) svg.title(layers.title);
+  try {
+    svg.save(path);
+  } catch (const std::exception& e) {
+    error = e.what();
     return false;
   }
   return true;

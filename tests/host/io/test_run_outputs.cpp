@@ -135,12 +135,14 @@ TEST_CASE("map.svg draws splines and paths with a legend and a scale bar", "[hos
   std::string error;
   REQUIRE(write_map_svg(dir / "map.svg", {line_spline(0, {-1, 1}, {3, 1}), cubic_spline(1)}, layers, error));
   const std::string svg = slurp(dir / "map.svg");
-  CHECK(svg.find("<svg xmlns=\"http://www.w3.org/2000/svg\" version=\"1.1\"") != std::string::npos);
+  CHECK(svg.find("<svg xmlns=\"http://www.w3.org/2000/svg\"") != std::string::npos);
   CHECK(svg.find("map splines") != std::string::npos);
   CHECK(svg.find("estimated path") != std::string::npos);
   CHECK(svg.find("odometry path") != std::string::npos);
   CHECK(svg.find("true path") == std::string::npos);  // unknown here: not in the legend
+  CHECK(svg.find("id=\"scale-bar\"") != std::string::npos);
   CHECK(svg.find(" m</text>") != std::string::npos);   // scale bar label
+  CHECK(svg.find("test run") != std::string::npos);    // title
   CHECK(svg.rfind("</svg>") != std::string::npos);
   // Two splines + two paths.
   std::size_t n = 0;
