@@ -15,6 +15,9 @@ else ifeq ($(TSAN),1)
   TEST_ENV := TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1
   # ThreadSanitizer runs the tests of the code that owns threads and shares memory.
   CTEST_FLAGS += -L '^(rt|drivers|hil)$$'
+  # ThreadSanitizer needs its fixed memory layout; kernels with more ASLR entropy
+  # (vm.mmap_rnd_bits > 28) break it ("unexpected memory mapping"), so run without ASLR where allowed.
+  TEST_WRAP := $(shell setarch $$(uname -m) -R true 2>/dev/null && echo setarch $$(uname -m) -R)
 else
   BUILD_DIR ?= build
 endif
@@ -39,7 +42,7 @@ build: deps configure
 	cmake --build $(BUILD_DIR) -j $(JOBS)
 
 test: build
-	cd $(BUILD_DIR) && $(TEST_ENV) ctest $(CTEST_FLAGS)
+	cd $(BUILD_DIR) && $(TEST_ENV) $(TEST_WRAP) ctest $(CTEST_FLAGS)
 
 bench: build
 	@set -e; for b in $(BUILD_DIR)/bench/*; do [ -x "$$b" ] || continue; \
