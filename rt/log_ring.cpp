@@ -93,7 +93,7 @@ std::size_t LogPump::drain_once() {
     LogEvent w;
     w.level = LogLevel::kWarn;
     w.code = kDroppedCode;
-    w.stamp_ns = e.stamp_ns;
+    w.stamp_ns = ring_.now_ns();
     copy_truncated(w.source, "log");
     copy_truncated(w.text, "log ring full: events dropped");
     w.n_values = 2;

@@ -48,6 +48,7 @@ class LogRing {
   bool try_pop(LogEvent& out) noexcept { return ring_.try_pop(out); }
   std::uint64_t dropped() const noexcept { return ring_.dropped(); }
   std::size_t capacity() const noexcept { return ring_.capacity(); }
+  TimeNs now_ns() const noexcept { return clock_.now_ns(); }
 
  private:
   const Clock& clock_;

@@ -98,7 +98,7 @@ TEST_CASE("log ring: push copies, truncates and stamps; no allocation", "[rt]") 
 }
 
 TEST_CASE("log ring: a full ring drops, counts, and the pump reports it", "[rt]") {
-  SimClock clock;
+  SimClock clock(5 * kNsPerS);
   LogRing ring(clock, 4);
   for (int i = 0; i < 10; ++i) ring.push(LogLevel::kInfo, static_cast<std::uint16_t>(i), "t", "m");
   CHECK(ring.dropped() == 6);
@@ -110,6 +110,7 @@ TEST_CASE("log ring: a full ring drops, counts, and the pump reports it", "[rt]"
   CHECK(seen[4].level == LogLevel::kWarn);
   CHECK(seen[4].code == LogPump::kDroppedCode);
   CHECK(seen[4].values[0] == 6.0);
+  CHECK(seen[4].stamp_ns == 5 * kNsPerS);
   // Reported once, not again on the next round.
   CHECK(pump.drain_once() == 0);
   CHECK(seen.size() == 5);
