@@ -154,9 +154,9 @@ int main(int argc, char** argv) {
   }
   const auto& s = res.summary;
   if (res.known_poses) std::puts("mapping from the log's given poses (GMapping-corrected log: no raw odometry)");
-  std::printf("scans %llu features %d distance_m %.1f duration_s %.1f wall_s %.2f realtime_x %.0f\n",
+  std::printf("scans %llu features %d distance_m %.1f duration_s %.1f wall_s %.2f realtime_x %.0f (cpu %.0f)\n",
               static_cast<unsigned long long>(s.scans), s.features, s.distance_m, s.duration_s, s.wall_s,
-              res.realtime_factor);
+              res.realtime_factor, res.realtime_factor_cpu);
   std::printf("latency_us p50 %.1f p99 %.1f max %.1f allocations_after_init %llu prediction_only %llu\n",
               s.latency_us.p50, s.latency_us.p99, s.latency_us.max,
               static_cast<unsigned long long>(s.allocations_after_init),

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <ctime>
 #include <memory>
 
 #include "firmware_host/io/map_export.hpp"
@@ -34,6 +35,12 @@ bool looks_gmapping_corrected(const fs::path& log) {
 }
 
 namespace {
+
+double thread_cpu_s() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
 
 double seconds_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -88,6 +95,7 @@ bool run_offline(const OfflineOptions& opt, OfflineResult& res) {
   bool map_full_noted = false;
   const bool tty = opt.progress;
   const auto loop0 = std::chrono::steady_clock::now();
+  const double cpu0 = thread_cpu_s();
 
   while (reader.next(*rec)) {
     if (rec->kind != io::CarmenKind::kFlaser && rec->kind != io::CarmenKind::kRobotLaser) continue;
@@ -162,6 +170,7 @@ bool run_offline(const OfflineOptions& opt, OfflineResult& res) {
     if (opt.max_scans > 0 && scans >= opt.max_scans) break;
   }
   const double loop_wall = seconds_since(loop0);
+  const double loop_cpu = thread_cpu_s() - cpu0;
   if (tty) std::fputc('\n', stderr);
   res.issues = reader.issue_count();
   for (const auto& is : reader.issues()) note(last_t, "malformed line: " + is.to_string());
@@ -181,6 +190,7 @@ bool run_offline(const OfflineOptions& opt, OfflineResult& res) {
   s.latency_us = io::percentiles(latency_us);
   s.allocations_after_init = allocations;
   res.realtime_factor = loop_wall > 0 ? s.duration_s / loop_wall : 0.0;
+  res.realtime_factor_cpu = loop_cpu > 0 ? s.duration_s / loop_cpu : 0.0;
   s.extra["known_poses"] = res.known_poses;
   s.extra["laser_offset_x_m"] = res.laser_offset_x_m;
   s.extra["laser_offset_source"] = res.laser_offset_source;
@@ -191,6 +201,7 @@ bool run_offline(const OfflineOptions& opt, OfflineResult& res) {
   s.extra["malformed_lines"] = res.issues;
   s.extra["map_refused"] = loc->map().refused();
   s.extra["realtime_factor"] = res.realtime_factor;
+  s.extra["realtime_factor_cpu"] = res.realtime_factor_cpu;
   if (!opt.config_source.empty()) s.extra["config"] = opt.config_source;
 
   if (!opt.out_dir.empty()) {

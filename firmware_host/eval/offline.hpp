@@ -40,7 +40,9 @@ struct OfflineResult {
   std::string laser_offset_source;
   std::uint64_t issues = 0;         // malformed lines
   std::uint64_t prediction_only = 0;  // scans that kept the prediction
-  double realtime_factor = 0.0;     // duration_s / wall_s (processing loop)
+  double realtime_factor = 0.0;     // duration_s / wall time of the processing loop
+  double realtime_factor_cpu = 0.0; // duration_s / CPU time of the loop (what a loaded machine
+                                    // does not change)
   std::vector<TimedPose> estimate;  // one per scan (for scoring against relations in-process)
   std::vector<std::string> notes;   // what the run said (also in events.log)
 };
