@@ -390,6 +390,7 @@ int Localizer::solve_pose(const Pose2& T_pred, Pose2& T_est, Eigen::Matrix3d& H_
   degenerate = 0;
   for (int it = 0; it < params_.iterations; ++it) {
     H.setZero();
+    Eigen::Matrix3d H_geo = Eigen::Matrix3d::Zero();
     Eigen::Vector3d g = Eigen::Vector3d::Zero();
     double ss = 0.0, wsum = 0.0;
     matched = 0;
@@ -416,9 +417,15 @@ int Localizer::solve_pose(const Pose2& T_pred, Pose2& T_est, Eigen::Matrix3d& H_
       const double ar = std::abs(r);
       if (ar > gate) continue;
       sp.assoc = best_a;
-      const double wgt = ar <= params_.huber_m ? 1.0 : params_.huber_m / ar;
+      // Established map features anchor the pose; young ones (possibly clutter or placed while
+      // drifting) count less.
+      const int obs_n = map_.feature(o.assoc[static_cast<std::size_t>(best_a)].slot).observations;
+      const double conf = static_cast<double>(obs_n) / (obs_n + params_.young_feature_observations);
+      const double wgt_geo = ar <= params_.huber_m ? 1.0 : params_.huber_m / ar;
+      const double wgt = conf * wgt_geo;
       const Eigen::Vector3d J(best.normal.x(), best.normal.y(), best.normal.dot(perp(pm - t)) / L);
       H.noalias() += wgt * J * J.transpose();
+      H_geo.noalias() += wgt_geo * J * J.transpose();
       g.noalias() += wgt * r * J;
       ss += wgt * r * r;
       wsum += wgt;
@@ -426,19 +433,38 @@ int Localizer::solve_pose(const Pose2& T_pred, Pose2& T_est, Eigen::Matrix3d& H_
     }
     if (matched < 3) break;
     rms = std::sqrt(ss / std::max(wsum, 1e-9));
-    // Solve in the directions the matches constrain; the others keep the prediction.
-    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(H);
+    // Solve in the directions the matches constrain; the others keep the prediction. The
+    // prediction also enters as a prior (odometry is precise over one scan): the MAP estimate.
+    // Degeneracy is judged on the geometry (robust weights only), not on the feature ages.
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(H_geo);
     const Eigen::Vector3d lam = es.eigenvalues();
     const Eigen::Matrix3d V = es.eigenvectors();
-    Eigen::Vector3d dx = Eigen::Vector3d::Zero();
+    Eigen::Matrix3d Pc = Eigen::Matrix3d::Zero();  // projector on the constrained directions
     degenerate = 0;
     for (int k = 0; k < 3; ++k) {
       if (lam(k) < params_.degenerate_eig) {
         ++degenerate;
         continue;
       }
-      dx -= V.col(k) * (V.col(k).dot(g) / lam(k));
+      Pc += V.col(k) * V.col(k).transpose();
     }
+    const Eigen::Matrix3d Hc = Pc * H * Pc;
+    const Eigen::Vector3d gc = Pc * g;
+    // Points are not independent (map and model errors are shared along a wall): their
+    // information is capped at that of independent_points points of point_sigma_m.
+    const double info = 1.0 / (params_.point_sigma_m * params_.point_sigma_m *
+                               std::max(1.0, wsum / params_.independent_points));
+    const Eigen::Vector3d e(T_est.x_m - prior_T_.x_m, T_est.y_m - prior_T_.y_m,
+                            L * wrap_angle(T_est.th_rad - prior_T_.th_rad));
+    Eigen::Matrix3d A = info * Hc + prior_info_s_;
+    Eigen::Vector3d b = info * gc + prior_info_s_ * e;
+    if (prior_info_s_.isZero()) {  // no prior: plain Gauss-Newton in the constrained subspace
+      A = Hc + (Eigen::Matrix3d::Identity() - Pc);
+      b = gc;
+    }
+    const Eigen::Vector3d dx = -A.ldlt().solve(b);
+    info_s_ = info * Hc + prior_info_s_;
+    Pc_ = Pc;
     T_est.x_m += dx(0);
     T_est.y_m += dx(1);
     T_est.th_rad = wrap_angle(T_est.th_rad + dx(2) / L);
@@ -497,6 +523,13 @@ LocalizationResult Localizer::run(const FeatureSet& fs, const Pose2& T_odom_base
   prepare_observations(fs, T_pred, true);
   associate();
   Pose2 T_est = T_pred;
+  T_seed_last_round_ = T_pred;
+  prior_T_ = T_pred;
+  {
+    const double L = params_.rotation_scale_m;
+    const Eigen::Matrix3d Sinv = Eigen::Vector3d(1.0, 1.0, L).asDiagonal();
+    prior_info_s_ = params_.use_prior ? Eigen::Matrix3d((Sinv * P_pred * Sinv).inverse()) : Eigen::Matrix3d::Zero();
+  }
   Eigen::Matrix3d H = Eigen::Matrix3d::Zero();
   double rms = 0.0;
   int degenerate = 3;
@@ -504,6 +537,17 @@ LocalizationResult Localizer::run(const FeatureSet& fs, const Pose2& T_odom_base
   bool any_assoc = false;
   for (int oi = 0; oi < w.obs_count; ++oi) any_assoc |= w.obs[static_cast<std::size_t>(oi)].assoc_count > 0;
   if (any_assoc) matched_points = solve_pose(T_pred, T_est, H, rms, degenerate);
+  // A large correction means the association was made far from the truth: associate again at
+  // the corrected pose and solve once more from there.
+  for (int round = 1; round < params_.association_rounds && matched_points >= params_.min_matches; ++round) {
+    const Pose2 c_last = between(T_seed_last_round_, T_est);
+    if (std::hypot(c_last.x_m, c_last.y_m) < params_.reassociate_m && std::abs(c_last.th_rad) < params_.reassociate_rad) break;
+    T_seed_last_round_ = T_est;
+    prepare_observations(fs, T_est, true);
+    associate();
+    const Pose2 seed = T_est;
+    matched_points = solve_pose(seed, T_est, H, rms, degenerate);
+  }
 
   const Pose2 corr = between(T_pred, T_est);
   const bool accepted = matched_points >= params_.min_matches && degenerate < 3 &&
@@ -514,20 +558,17 @@ LocalizationResult Localizer::run(const FeatureSet& fs, const Pose2& T_odom_base
   r.degenerate_dims = degenerate;
   if (accepted) {
     T_map_base_ = T_est;
-    // Covariance: sigma^2 H^-1 in the constrained directions, the prediction's in the others.
+    // Covariance: the inverse of the information of the last solve (scan + prediction).
     const double L = params_.rotation_scale_m;
-    const double dof = std::max(1, matched_points - 3);
-    const double sigma2 = std::max(rms * rms * matched_points / dof, 1e-6);
-    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(H);
     const Eigen::Matrix3d S = Eigen::Vector3d(1.0, 1.0, 1.0 / L).asDiagonal();
-    const Eigen::Matrix3d Sinv = Eigen::Vector3d(1.0, 1.0, L).asDiagonal();
-    const Eigen::Matrix3d P_pred_s = Sinv * P_pred * Sinv;  // in the scaled variables
-    Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
-    for (int k = 0; k < 3; ++k) {
-      const Eigen::Vector3d v = es.eigenvectors().col(k);
-      const double lam = es.eigenvalues()(k);
-      const double var = lam >= params_.degenerate_eig ? sigma2 / lam : v.dot(P_pred_s * v);
-      C += var * v * v.transpose();
+    const Eigen::Matrix3d Q = Eigen::Matrix3d::Identity() - Pc_;  // unconstrained directions
+    Eigen::Matrix3d C;
+    if (params_.use_prior) {
+      C = info_s_.inverse();
+    } else {
+      // The scan's information in the constrained directions, the prediction in the others.
+      const Eigen::Matrix3d Sinv = Eigen::Vector3d(1.0, 1.0, L).asDiagonal();
+      C = (info_s_ + Q).inverse() - Q + Q * (Sinv * P_pred * Sinv) * Q;
     }
     P_ = S * C * S;
     r.covariance = P_;

@@ -46,9 +46,17 @@ struct LocalizerParams {
 
   // Pose correction.
   int iterations = 12;
+  int association_rounds = 2;      // re-associate at the corrected pose when it moved by more than:
+  double reassociate_m = 0.02;
+  double reassociate_rad = 0.01;
   double point_gate_m = 0.35;      // residual beyond which a point is dropped (first iteration)
   double point_gate_min_m = 0.12;  // the gate shrinks to max(this, 4 sigma)
   double huber_m = 0.03;           // robust kernel (Huber) threshold on point residuals
+  bool use_prior = false;          // the odometry prediction as a prior in the pose solve (off:
+                                   // on FR079 it cost accuracy, its odometry turns badly)
+  double point_sigma_m = 0.05;     // noise of one point-to-curve residual (map error included)
+  double independent_points = 60;  // the scan's information is capped at this many points
+  double young_feature_observations = 2.0;  // point weight obs / (obs + this)
   int max_points = 500;            // points used per scan (evenly thinned beyond)
   int min_matches = 25;            // matched points below this: prediction only
   double degenerate_eig = 15.0;    // normal-matrix eigenvalue (in effective points) below which a
@@ -176,6 +184,11 @@ class Localizer {
 
   Pose2 T_map_base_{};
   Pose2 T_odom_last_{};
+  Pose2 T_seed_last_round_{};
+  Pose2 prior_T_{};
+  Eigen::Matrix3d prior_info_s_ = Eigen::Matrix3d::Zero();  // scaled variables (x, y, L th)
+  Eigen::Matrix3d info_s_ = Eigen::Matrix3d::Identity();
+  Eigen::Matrix3d Pc_ = Eigen::Matrix3d::Identity();  // projector on the constrained directions
   Eigen::Matrix3d P_ = Eigen::Matrix3d::Zero();
   bool initialized_ = false;
   int consecutive_fallbacks_ = 0;
