@@ -169,6 +169,8 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
     return L + (pts[e] - prev).norm();
   };
 
+  auto max_rms = [&](double sig) { return std::max(P.feature_max_rms_m, P.feature_max_rms_sigmas * sig); };
+
   std::uint64_t rng = P.lmeds_seed ^ (sequence * 0x9E3779B97F4A7C15ULL + 0x632BE59BD9B4E019ULL);
   ExtractStatus status = ExtractStatus::kOk;
 
@@ -218,7 +220,7 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
       const LmedsLine l = fit_line_lmeds(std::span<const Vec2>(pts + b, m), P, rng,
                                          std::span<double>(w.scratch.data(), m),
                                          std::span<std::uint8_t>(w.inlier.data(), m),
-                                         0.25 * P.range_noise_min_m);
+                                         mean_sigma(b, e));  // quantized ranges can fake a tiny scale
       if (!l.ok || l.inliers < P.min_points) return;
       c = l.point;
       d = l.direction;
@@ -228,10 +230,19 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
       while (last > b && !w.inlier[last - b]) --last;
     }
     if ((pts[e] - pts[b]).dot(d) < 0.0) d = -d;
+    if (rms > max_rms(mean_sigma(b, e))) return;
     Feature f;
     f.kind = FeatureKind::kLine;
-    // Endpoints: the extreme inliers projected onto the line.
-    f.curve = BSpline2::line(c + (pts[first] - c).dot(d) * d, c + (pts[last] - c).dot(d) * d);
+    // Endpoints: the extreme inliers (along the line) projected onto it, so every inlier's foot
+    // lies on the segment.
+    double t_lo = 1e300, t_hi = -1e300;
+    for (int k = first; k <= last; ++k) {
+      if (outlier && !w.inlier[k - b]) continue;
+      const double t = (pts[k] - c).dot(d);
+      t_lo = std::min(t_lo, t);
+      t_hi = std::max(t_hi, t);
+    }
+    f.curve = BSpline2::line(c + t_lo * d, c + t_hi * d);
     f.first_point = first;
     f.last_point = last;
     f.point_count = count;
@@ -244,19 +255,19 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
   auto emit_curve = [&](int piece_first, int piece_last) {
     const int b = w.pieces[piece_first].b, e = w.pieces[piece_last].e;
     const int m = e - b + 1;
-    if (m < std::max(P.min_points, 8)) return false;
+    if (m < std::max(P.min_points, 4 * P.curve_min_points_per_control)) return false;
     const double sig = mean_sigma(b, e);
     BSplineFitParams fp;
     fp.degree = 3;
     // Noisy points: a span may turn 45 deg (bias theta^4 r / 384 is far below the noise).
     fp.max_turn_per_span_rad = std::numbers::pi / 4.0;
-    fp.min_points_per_control = 6;
+    fp.min_points_per_control = P.curve_min_points_per_control;
     fp.target_rms_m = sig;
     fp.parameter_corrections = 1;
     BSpline2 curve;
     std::span<const Vec2> run(pts + b, m);
     BSplineFitResult res = fit_bspline(run, fp, w.fit, curve);
-    if (!res.ok) return false;
+    if (!res.ok || curve.degree() != 3) return false;
     for (int k = 0; k < m; ++k) w.moved[k] = pts[b + k];
     double robust_sigma = sig;
     for (int it = 0; it < P.curve_lmeds_iterations; ++it) {
@@ -302,7 +313,7 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
     }
     if (count < P.min_points) return false;
     const double rms = std::sqrt(sum2 / count);
-    if (rms > P.curve_max_rms_sigmas * sig) return false;
+    if (rms > P.curve_max_rms_sigmas * sig || rms > max_rms(sig)) return false;
     // Model choice: the curve must fit no worse than the run's line pieces...
     double line_s2 = 0.0;
     int line_n = 0;

@@ -77,6 +77,13 @@ struct FeatureParams {
   double lmeds_trigger_sigmas = 3.5;
   std::uint64_t lmeds_seed = 0x5eed5eedULL;  // mixed with the scan's sequence number
 
+  /// A feature whose points fit worse than max(feature_max_rms_m, feature_max_rms_sigmas *
+  /// sigma(mean range)) RMS is dropped: a wrong segmentation, of no use to localization.
+  double feature_max_rms_m = 0.03;
+  double feature_max_rms_sigmas = 2.5;
+  /// Points per control point of a curve (a cubic needs 4 control points, so 4x this points).
+  int curve_min_points_per_control = 5;
+
   // --- end kinds
   /// The nearest valid beam beyond an end (within end_search_beams) nearer by more than this
   /// marks an occlusion; no valid beam there (no return, out of range) marks the field of view.
