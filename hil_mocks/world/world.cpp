@@ -37,6 +37,13 @@ bool angle_in_arc(const WallArc& arc, double angle_rad) {
   return wrap_2pi(angle_rad - arc.start_rad) <= arc.span_rad;
 }
 
+WallArc make_arc(Vec2 c, double r, double a0, double span, int element) {
+  WallArc a{c, r, a0, span, element};
+  a.start_dir = Vec2(std::cos(a0), std::sin(a0));
+  a.end_dir = Vec2(std::cos(a0 + span), std::sin(a0 + span));
+  return a;
+}
+
 double point_segment_distance(const Vec2& p, const Vec2& a, const Vec2& b) {
   const Vec2 ab = b - a;
   const double len2 = ab.squaredNorm();
@@ -53,7 +60,7 @@ double point_arc_distance(const Vec2& p, const WallArc& arc) {
   const Vec2 d = p - arc.center;
   const double r = d.norm();
   if (r < 1e-12) return arc.radius_m;
-  if (angle_in_arc(arc, std::atan2(d.y(), d.x()))) return std::abs(r - arc.radius_m);
+  if (arc.covers(d)) return std::abs(r - arc.radius_m);
   const double d0 = (arc_point(arc, arc.start_rad) - p).norm();
   const double d1 = (arc_point(arc, arc.start_rad + arc.span_rad) - p).norm();
   return std::min(d0, d1);
@@ -82,7 +89,7 @@ double ray_arc(const Vec2& o, const Vec2& d, const WallArc& arc, Vec2* normal) {
   for (const double t : {-b - sq, -b + sq}) {
     if (t < kMinHit_m) continue;
     const Vec2 p = oc + t * d;
-    if (angle_in_arc(arc, std::atan2(p.y(), p.x()))) {
+    if (arc.covers(p)) {
       *normal = p;
       return t;
     }
@@ -397,7 +404,7 @@ World World::load_string(std::string_view text, std::string file) {
       case WallType::kCircle: {
         const double a0 = e.start_deg * kPi / 180.0;
         const double span = (e.end_deg - e.start_deg) / 360.0 * kTwoPi;  // 360 deg is exactly 2 pi
-        w.arcs_.push_back({e.center, e.radius_m, a0, span, idx});
+        w.arcs_.push_back(make_arc(e.center, e.radius_m, a0, span, idx));
         const int n = std::max(2, static_cast<int>(std::ceil(span / (2.0 * kPi / 180.0))));
         for (int k = 0; k <= n; ++k) e.outline.push_back(arc_point(w.arcs_.back(), a0 + span * k / n));
         break;

@@ -61,6 +61,18 @@ struct WallArc {
   double start_rad;  // counter-clockwise from start_rad over span_rad
   double span_rad;   // 2*pi for a circle
   int element;
+  core::Vec2 start_dir{1.0, 0.0}, end_dir{1.0, 0.0};  // unit directions of the two ends
+
+  /// Is the direction d (from the centre, any length) within the arc's span? No trigonometry.
+  bool covers(const core::Vec2& d) const {
+    if (span_rad >= 2.0 * 3.14159265358979323846) return true;
+    const double c0 = start_dir.x() * d.y() - start_dir.y() * d.x();  // d left of the start
+    const double c1 = d.x() * end_dir.y() - d.y() * end_dir.x();      // d right of the end
+    if (span_rad <= 3.14159265358979323846) return c0 >= 0.0 && c1 >= 0.0;
+    // More than a half turn: d is in unless strictly inside the complementary wedge.
+    const double e0 = end_dir.x() * d.y() - end_dir.y() * d.x(), e1 = d.x() * start_dir.y() - d.y() * start_dir.x();
+    return !(e0 > 0.0 && e1 > 0.0);
+  }
 };
 
 struct Box2 {

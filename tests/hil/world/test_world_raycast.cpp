@@ -238,3 +238,22 @@ TEST_CASE("disk collision and clearance", "[hil][world]") {
     CHECK(c.disk_collides(p, 0.26) == (d <= 0.26));
   }
 }
+
+TEST_CASE("an arc's span test agrees with angles for short, half, long and full spans", "[hil][world]") {
+  for (const double span_deg : {30.0, 90.0, 179.0, 180.0, 181.0, 270.0, 359.0, 360.0}) {
+    for (const double start_deg : {-170.0, -30.0, 0.0, 45.0, 300.0}) {
+      const World w = boxed_world(R"({"type": "arc", "center": [5, 5], "radius": 2, "start_deg": )" +
+                                      std::to_string(start_deg) + R"(, "end_deg": )" +
+                                      std::to_string(start_deg + span_deg) + "}",
+                                  {1.5, 1.5});
+      const auto& arc = w.arcs().at(0);
+      for (int k = 0; k < 360; ++k) {
+        const double a = (k + 0.5) * kDeg;
+        double rel = std::fmod(a - start_deg * kDeg, 2 * kPi);
+        if (rel < 0) rel += 2 * kPi;
+        INFO("span " << span_deg << " start " << start_deg << " angle " << k + 0.5);
+        CHECK(arc.covers(Vec2(std::cos(a), std::sin(a))) == (rel <= span_deg * kDeg));
+      }
+    }
+  }
+}
