@@ -52,10 +52,9 @@ struct LocalizerParams {
   double point_gate_m = 0.35;      // residual beyond which a point is dropped (first iteration)
   double point_gate_min_m = 0.12;  // the gate shrinks to max(this, 4 sigma)
   double huber_m = 0.03;           // robust kernel (Huber) threshold on point residuals
-  bool use_prior = false;          // the odometry prediction as a prior in the pose solve (off:
-                                   // on FR079 it cost accuracy, its odometry turns badly)
+  bool use_prior = true;           // the odometry prediction as a prior in the pose solve
   double point_sigma_m = 0.05;     // noise of one point-to-curve residual (map error included)
-  double independent_points = 60;  // the scan's information is capped at this many points
+  double independent_points = 100; // the scan's information is capped at this many points
   double young_feature_observations = 2.0;  // point weight obs / (obs + this)
   int max_points = 500;            // points used per scan (evenly thinned beyond)
   int min_matches = 25;            // matched points below this: prediction only
@@ -66,12 +65,13 @@ struct LocalizerParams {
   double max_correction_rad = 0.25;
   double converge_m = 1e-4, converge_rad = 1e-5;
 
-  // Motion noise (standard deviations, per metre travelled / per radian turned).
-  double noise_trans_per_m = 0.03;
-  double noise_rot_per_m = 0.02;      // ~1.1 deg per metre
-  double noise_rot_per_rad = 0.05;
+  // Motion noise (standard deviations, per metre travelled / per radian turned). Loose on purpose:
+  // the real logs' odometry turns badly (FR079: 2.3 deg per 10 s); tighter values cost accuracy.
+  double noise_trans_per_m = 0.2;
+  double noise_rot_per_m = 0.1;
+  double noise_rot_per_rad = 0.5;
   double noise_trans_floor_m = 0.002;  // per scan, even standing still
-  double noise_rot_floor_rad = 0.001;
+  double noise_rot_floor_rad = 0.01;
 
   // Quality.
   double quality_sigma_m = 0.03;     // residual RMS at which quality halves
