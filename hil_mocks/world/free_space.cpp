@@ -83,31 +83,40 @@ bool CoverageTracker::covered(int i, int j) const {
 void CoverageTracker::add_beam(Vec2 origin, double angle_rad, double length_m) {
   constexpr double c = FreeSpace::kCell_m;
   const double dx = std::cos(angle_rad), dy = std::sin(angle_rad);
-  int i = FreeSpace::cell_of(origin.x()), j = FreeSpace::cell_of(origin.y());
+  const int i = FreeSpace::cell_of(origin.x()), j = FreeSpace::cell_of(origin.y());
   const int si = dx > 0 ? 1 : -1, sj = dy > 0 ? 1 : -1;
   const double inf = std::numeric_limits<double>::infinity();
   const double ddx = std::abs(dx) > 1e-15 ? c / std::abs(dx) : inf;
   const double ddy = std::abs(dy) > 1e-15 ? c / std::abs(dy) : inf;
   double tx = std::abs(dx) > 1e-15 ? ((i + (si > 0)) * c - origin.x()) / dx : inf;
   double ty = std::abs(dy) > 1e-15 ? ((j + (sj > 0)) * c - origin.y()) / dy : inf;
+  if (!std::isfinite(length_m)) return;
+  // Window coordinates; once the beam has left the window heading away it cannot come back.
+  const int nx = fs_->nx(), ny = fs_->ny();
+  int x = i - fs_->i0(), y = j - fs_->j0();
   double t = 0.0;
   while (t <= length_m) {
-    const std::ptrdiff_t k = fs_->dense_index(i, j);
-    if (k >= 0 && fs_->reachable_dense(static_cast<std::size_t>(k)) && !seen_[k]) {
-      seen_[k] = 1;
-      ++covered_count_;
+    if (x >= 0 && y >= 0 && x < nx && y < ny) {
+      const std::size_t k = static_cast<std::size_t>(y) * nx + x;
+      if (!seen_[k] && fs_->reachable_dense(k)) {
+        seen_[k] = 1;
+        ++covered_count_;
+      }
+    } else if ((x < 0 && si < 0) || (x >= nx && si > 0) || (y < 0 && sj < 0) || (y >= ny && sj > 0)) {
+      return;
     }
     if (tx < ty) {
       t = tx;
       tx += ddx;
-      i += si;
+      x += si;
     } else {
       t = ty;
       ty += ddy;
-      j += sj;
+      y += sj;
     }
   }
 }
+
 
 std::optional<RayHit> CoverageTracker::cast(const World& world, Vec2 origin, double angle_rad, double max_range_m) {
   const auto hit = world.ray_cast(origin, angle_rad, max_range_m);
