@@ -53,6 +53,8 @@ struct FeatureExtractor::Workspace {
   std::array<double, kMaxBeams> scratch{};
   std::array<std::uint8_t, kMaxBeams> inlier{};
   std::array<Vec2, kMaxBeams> moved{};  // curve points after the LMedS correction
+  std::array<Vec2, kMaxBeams> dec{};    // the points a curve is fitted to (every stride-th)
+  std::array<int, kMaxBeams> dec_index{};
   BSplineFitWorkspace fit;
   int beam_count = 0;
 };
@@ -262,48 +264,62 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
     // Noisy points: a span may turn 45 deg (bias theta^4 r / 384 is far below the noise).
     fp.max_turn_per_span_rad = std::numbers::pi / 4.0;
     fp.min_points_per_control = P.curve_min_points_per_control;
-    fp.target_rms_m = sig;
+    // A right curve leaves the noise as its residual: control points are added only while the
+    // fit is clearly worse than that (more would follow the noise and cost time).
+    fp.target_rms_m = P.curve_target_rms_sigmas * sig;
     fp.parameter_corrections = 1;
+    // Long runs are fitted to every stride-th point (the shape needs far fewer points than a
+    // full scan gives; the cost is linear in them); residuals are then taken over all points.
+    const int stride = std::max(1, (m + P.curve_fit_max_points - 1) / std::max(1, P.curve_fit_max_points));
+    int mf = 0;
+    for (int k = 0; k < m; k += stride) w.dec_index[mf++] = k;
+    if (w.dec_index[mf - 1] != m - 1) w.dec_index[mf++] = m - 1;
+    for (int j = 0; j < mf; ++j) w.dec[j] = pts[b + w.dec_index[j]];
     BSpline2 curve;
-    std::span<const Vec2> run(pts + b, m);
+    std::span<const Vec2> run(w.dec.data(), mf);
     BSplineFitResult res = fit_bspline(run, fp, w.fit, curve);
     if (!res.ok || curve.degree() != 3) return false;
-    for (int k = 0; k < m; ++k) w.moved[k] = pts[b + k];
     double robust_sigma = sig;
     for (int it = 0; it < P.curve_lmeds_iterations; ++it) {
-      for (int k = 0; k < m; ++k) {
-        const double r = (curve.eval(w.fit.u[k]) - pts[b + k]).norm();
+      for (int k = 0; k < mf; ++k) {
+        const double r = (curve.eval(w.fit.u[k]) - w.dec[k]).norm();
         w.scratch[k] = r * r;
       }
-      std::nth_element(w.scratch.begin(), w.scratch.begin() + m / 2, w.scratch.begin() + m);
-      robust_sigma = std::max(0.25 * P.range_noise_min_m, 1.4826 * std::sqrt(w.scratch[m / 2]));
+      std::nth_element(w.scratch.begin(), w.scratch.begin() + mf / 2, w.scratch.begin() + mf);
+      robust_sigma = std::max(0.25 * P.range_noise_min_m, 1.4826 * std::sqrt(w.scratch[mf / 2]));
       const double clamp = P.curve_lmeds_clamp_sigmas * robust_sigma;
       int moved = 0;
-      for (int k = 0; k < m; ++k) {
+      for (int k = 0; k < mf; ++k) {
         const Vec2 c = curve.eval(w.fit.u[k]);
-        const Vec2 r = pts[b + k] - c;
+        const Vec2 r = w.dec[k] - c;
         const double d = r.norm();
         if (d > clamp) {
           w.moved[k] = c + r * (clamp / d);
           ++moved;
         } else {
-          w.moved[k] = pts[b + k];
+          w.moved[k] = w.dec[k];
         }
       }
       if (moved == 0) break;
       BSpline2 refit;
-      const BSplineFitResult r2 = fit_bspline_fixed(std::span<const Vec2>(w.moved.data(), m), curve.degree(),
+      const BSplineFitResult r2 = fit_bspline_fixed(std::span<const Vec2>(w.moved.data(), mf), curve.degree(),
                                                     curve.control_count(), fp.parameter_corrections, false,
                                                     w.fit, refit);
       if (!r2.ok) break;
       curve = refit;
     }
-    // Inliers and their residual against the measured points.
+    // Inliers and their residual against all the measured points (parameters interpolated
+    // between the fitted ones, then two Gauss-Newton steps).
     const double band = P.lmeds_inlier_sigmas * std::max(robust_sigma, sig);
     int count = 0, first = -1, last = -1;
     double sum2 = 0.0;
-    for (int k = 0; k < m; ++k) {
-      const double d = curve.closest_point_near(pts[b + k], w.fit.u[k]).distance_m;
+    for (int k = 0, j = 0; k < m; ++k) {
+      while (j + 1 < mf - 1 && w.dec_index[j + 1] <= k) ++j;
+      const int k0 = w.dec_index[j], k1 = w.dec_index[std::min(j + 1, mf - 1)];
+      const double t = k1 > k0 ? static_cast<double>(k - k0) / (k1 - k0) : 0.0;
+      double u = w.fit.u[j] + t * (w.fit.u[std::min(j + 1, mf - 1)] - w.fit.u[j]);
+      u = curve.project_step(pts[b + k], curve.project_step(pts[b + k], u));
+      const double d = (curve.eval(u) - pts[b + k]).norm();
       if (d <= band) {
         ++count;
         sum2 += d * d;

@@ -219,6 +219,20 @@ double BSpline2::param_at_length(double s_m) const {
   return u_max();
 }
 
+double BSpline2::project_step(const Vec2& p, double u) const {
+  if (n_ == 0) return 0.0;
+  u = std::clamp(u, u_min(), u_max());
+  const int s = find_span(u);
+  double N[kMaxDegree + 1];
+  basis(s, u, N);
+  Vec2 c = Vec2::Zero();
+  for (int j = 0; j <= degree_; ++j) c += N[j] * ctrl_[s - degree_ + j];
+  const Vec2 d1 = derivative_in_span(s, u, 1);
+  const double g = d1.squaredNorm();
+  if (!(g > 0.0)) return u;
+  return std::clamp(u + (p - c).dot(d1) / g, u_min(), u_max());
+}
+
 BSpline2::Closest BSpline2::closest_point_near(const Vec2& p, double u) const {
   if (n_ == 0) return {0.0, Vec2::Zero(), p.norm()};
   const double lo = u_min(), hi = u_max();

@@ -74,6 +74,9 @@ class BSpline2 {
   /// [rt] As closest_point, refined from a guess only (cheap; for tracking points along a curve).
   Closest closest_point_near(const Vec2& p, double u_guess) const;
   double distance(const Vec2& p) const { return closest_point(p).distance_m; }
+  /// [rt] One Gauss-Newton step of the foot-point parameter of p from u (clamped to the range):
+  /// u + (p - C(u)).C'(u) / |C'(u)|^2. Cheap; converges fast from a close guess (fitting).
+  double project_step(const Vec2& p, double u) const;
 
   /// Rigid motion of the curve: control points mapped by T (a B-spline is affine invariant).
   void transform(const Pose2& T);

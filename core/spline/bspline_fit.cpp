@@ -147,8 +147,9 @@ BSplineFitResult fit_bspline_fixed(std::span<const Vec2> points, int degree, int
   std::array<Vec2, kN> B;
   for (int pass = 0; pass <= parameter_corrections; ++pass) {
     if (pass > 0) {
-      // Parameter correction: each interior point moves to its foot on the current curve.
-      for (int k = 1; k < m - 1; ++k) u[k] = out.closest_point_near(points[k], u[k]).u;
+      // Parameter correction (Hoschek): each interior point's parameter moves towards its foot
+      // on the current curve by one Gauss-Newton step.
+      for (int k = 1; k < m - 1; ++k) u[k] = out.project_step(points[k], u[k]);
     }
     std::fill(A.begin(), A.end(), 0.0);
     for (int i = 0; i < n; ++i) B[i] = Vec2::Zero();
@@ -168,10 +169,11 @@ BSplineFitResult fit_bspline_fixed(std::span<const Vec2> points, int degree, int
   }
   double sum2 = 0.0, mx = 0.0;
   for (int k = 0; k < m; ++k) {
-    const BSpline2::Closest c = out.closest_point_near(points[k], u[k]);
-    u[k] = c.u;
-    sum2 += c.distance_m * c.distance_m;
-    mx = std::max(mx, c.distance_m);
+    // Two Gauss-Newton steps from the fit's parameter: the foot point to well under the noise.
+    u[k] = out.project_step(points[k], out.project_step(points[k], u[k]));
+    const double d = (out.eval(u[k]) - points[k]).norm();
+    sum2 += d * d;
+    mx = std::max(mx, d);
   }
   res.ok = true;
   res.rms_m = std::sqrt(sum2 / m);
@@ -214,10 +216,9 @@ BSplineFitResult fit_bspline(std::span<const Vec2> points, const BSplineFitParam
     const BSplineFitResult r2 =
         fit_bspline_fixed(points, p, n, params.parameter_corrections, true, ws, trial, weights);
     if (!r2.ok) break;
-    if (r2.rms_m < res.rms_m) {
-      res = r2;
-      out = trial;
-    }
+    // Always take it: ws.u now holds the trial's parameters, which callers read.
+    res = r2;
+    out = trial;
   }
   return res;
 }
