@@ -17,7 +17,9 @@ SplamConfig read_all(const toml::table& doc, const std::string& name) {
   TableReader root(doc, name, "");
   read_into(root, "arcos", c.arcos);
   read_into(root, "carmen", c.carmen);
+  read_into(root, "localization", c.localization);
   read_into(root, "log", c.log);
+  read_into(root, "map", c.map);
   read_into(root, "rt", c.rt);
   read_into(root, "serial", c.serial);
   root.finish();  // every key of every section was read by someone

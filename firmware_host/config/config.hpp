@@ -8,6 +8,8 @@
 #include <string>
 #include <string_view>
 
+#include "core/localization/localizer.hpp"
+#include "core/map/feature_map.hpp"
 #include "drivers/arcos/arcos_params.hpp"
 #include "drivers/serial/serial_config.hpp"
 #include "firmware_host/config/toml_reader.hpp"
@@ -20,14 +22,18 @@ namespace splam::host {
 struct SplamConfig {
   drivers::arcos::ArcosParams arcos;  // [arcos] (port/baud from [serial.arcos])
   io::CarmenSettings carmen;          // [carmen] (splam-offline's log reading)
+  core::LocalizerParams localization;  // [localization]
   rt::LogConfig log;              // [log]
+  core::MapParams map;            // [map]
   rt::RtConfig rt;                // [rt]
   drivers::SerialConfig serial;   // [serial]
 };
 
 void read_section(TableReader& t, drivers::arcos::ArcosParams& out);  // section_arcos.cpp
 void read_section(TableReader& t, io::CarmenSettings& out);  // io/section_carmen.cpp
+void read_section(TableReader& t, core::LocalizerParams& out);   // section_localization.cpp
 void read_section(TableReader& t, rt::LogConfig& out);          // section_log.cpp
+void read_section(TableReader& t, core::MapParams& out);        // section_map.cpp
 void read_section(TableReader& t, rt::RtConfig& out);           // section_rt.cpp
 void read_section(TableReader& t, drivers::SerialConfig& out);  // section_serial.cpp
 
