@@ -67,6 +67,11 @@ std::string ArcosParams::validate() const {
   if (link_loss_ms < 150 || link_loss_ms > 500) return bad("link_loss_ms", std::to_string(link_loss_ms), "must be in [150, 500] (SIPs every 100 ms)");
   if (sync_reply_timeout_ms < 10 || sync_reply_timeout_ms > 5000) return bad("sync_reply_timeout_ms", std::to_string(sync_reply_timeout_ms), "must be in [10, 5000]");
   if (handshake_max_tries < 1) return bad("handshake_max_tries", std::to_string(handshake_max_tries), "must be >= 1");
+  if (switch_to_baud != 0 && !baud_to_speed(switch_to_baud)) return bad("switch_to_baud", std::to_string(switch_to_baud), "not a termios baud rate");
+  if (switch_to_baud != 0 && switch_to_baud != 9600 && switch_to_baud != 19200 && switch_to_baud != 38400 &&
+      switch_to_baud != 57600 && switch_to_baud != 115200) {
+    return bad("switch_to_baud", std::to_string(switch_to_baud), "HOSTBAUD knows 9600, 19200, 38400, 57600, 115200");
+  }
   if (reconnect_period_ms < 10 || reconnect_period_ms > 10000) return bad("reconnect_period_ms", std::to_string(reconnect_period_ms), "must be in [10, 10000]");
   return {};
 }
@@ -94,6 +99,8 @@ ArcosStatus ArcosClient::activate(TimeNs now_ns, std::string* error) {
   session_offset_ = {};
   robot_ = {};
   next_port_try_ns_ = now_ns;
+  baud_index_ = 0;
+  pending_baud_ = 0;
   std::string err;
   if (!port_.open(params_.port, params_.baud, &err)) {
     ++stats_.port_open_failures;
@@ -105,9 +112,21 @@ ArcosStatus ArcosClient::activate(TimeNs now_ns, std::string* error) {
   return ArcosStatus::kOk;
 }
 
+int ArcosClient::baud_candidate(int index) const {
+  static constexpr int kRates[] = {9600, 38400, 19200, 115200, 57600};  // ARIA's and p2os's order
+  if (index == 0) return params_.baud;
+  int seen = 0;
+  for (int r : kRates) {
+    if (r == params_.baud) continue;
+    if (++seen == index) return r;
+  }
+  return 0;
+}
+
 void ArcosClient::try_open_port(TimeNs now_ns) {
   if (port_.is_open()) return;
   if (now_ns < next_port_try_ns_) return;
+  baud_index_ = 0;
   if (!port_.open(params_.port, params_.baud, nullptr)) {
     ++stats_.port_open_failures;
     next_port_try_ns_ = now_ns + params_.reconnect_period_ms * kMs;
@@ -140,6 +159,12 @@ void ArcosClient::step(TimeNs now_ns) {
       step_handshake(now_ns);
       return;
     case ClientState::kActive:
+      if (pending_baud_ != 0) {
+        port_.drain();
+        port_.set_baud(pending_baud_);
+        pending_baud_ = 0;
+        parser_.reset();
+      }
       read_input(now_ns);
       if (state_ != ClientState::kActive) return;
       if (now_ns - stats_.last_sip_ns > params_.link_loss_ms * kMs) {
@@ -197,7 +222,21 @@ void ArcosClient::step_handshake(TimeNs now_ns) {
     next_port_try_ns_ = now_ns + params_.reconnect_period_ms * kMs;
     return;
   }
-  if (tries_ % 3 == 0) send_cmd(Cmd::kClose);
+  if (tries_ % 3 == 0) {
+    send_cmd(Cmd::kClose);
+    if (params_.autobaud) {
+      // Three silent waits at this rate: the robot may be listening at another one.
+      int next = baud_candidate(++baud_index_);
+      if (next == 0) {
+        baud_index_ = 0;
+        next = params_.baud;
+      }
+      port_.drain();
+      port_.set_baud(next);
+      port_.flush_input();
+      parser_.reset();
+    }
+  }
   hs_ = Hs::kSync;
   sync_n_ = 0;
   send_cmd(Cmd::kSync0);
@@ -222,6 +261,17 @@ void ArcosClient::on_handshake_packet(const Packet& p, TimeNs now_ns) {
       sent_once_ = false;
       stats_.last_sip_ns = now_ns;
       on_packet(p, now_ns);
+      if (params_.autobaud && params_.switch_to_baud > port_.baud()) {
+        static constexpr int kRates[] = {9600, 19200, 38400, 57600, 115200};
+        for (int code = 0; code < 5; ++code) {
+          if (kRates[code] != params_.switch_to_baud) continue;
+          // The robot switches after this packet; a missing SIP at the new rate is a link loss,
+          // and the reconnect's autobaud finds the robot's rate again.
+          // Our own switch waits for the next cycle, so the robot has read the command at
+          // the old rate first.
+          if (send_int(Cmd::kHostBaud, code)) pending_baud_ = params_.switch_to_baud;
+        }
+      }
       return;
     }
     if (p.type == kTypeConfig) on_packet(p, now_ns);
@@ -385,6 +435,7 @@ void ArcosClient::lose_link(TimeNs now_ns) {
   events_ |= kEventLinkLost;
   state_ = ClientState::kLinkLost;
   reconnecting_ = true;
+  pending_baud_ = 0;
   port_.close();
   // Try at once (a port that vanished may already be back), then every reconnect period.
   next_port_try_ns_ = now_ns;

@@ -125,6 +125,8 @@ class ArcosClient {
   double sent_w_radps() const { return sent_w_radps_; }
   /// Events since the last call, cleared.
   std::uint32_t take_events() { return std::exchange(events_, 0u); }
+  /// The line speed in use now.
+  int baud() const { return port_.baud(); }
   /// The port's fd (tests wait on it), -1 when closed.
   int port_fd() const { return port_.fd(); }
 
@@ -144,6 +146,7 @@ class ArcosClient {
   bool send_cmd(Cmd c);
   bool send_int(Cmd c, int v);
   bool send_velocity(double v_mps, double w_radps);
+  int baud_candidate(int index) const;
 
   ArcosParams params_;
   ConvFactors factors_;
@@ -162,6 +165,8 @@ class ArcosClient {
   TimeNs hs_deadline_ns_ = 0;
   TimeNs next_port_try_ns_ = 0;
   bool reconnecting_ = false;
+  int baud_index_ = 0;  // autobaud: index into the rates tried
+  int pending_baud_ = 0;  // HOSTBAUD sent: switch our side at the next step
   SyncReply identity_;
   std::optional<ConfigPacket> config_;
 

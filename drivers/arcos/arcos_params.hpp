@@ -26,6 +26,10 @@ struct ArcosParams {
   bool enable_motors = true;
   bool use_vel2 = false;           // VEL2 (wheel speeds) instead of VEL + RVEL
   bool sonar = true;
+  // Autobaud: when the handshake fails at a rate, try the next of baud, 9600, 38400, 19200,
+  // 115200, 57600; once connected, switch the link to switch_to_baud (0: stay) with HOSTBAUD.
+  bool autobaud = false;
+  int switch_to_baud = 0;
 
   /// Empty when usable, else a message naming the bad key and its value.
   std::string validate() const;

@@ -22,6 +22,13 @@ void read_section(TableReader& t, drivers::arcos::ArcosParams& out) {
   t.get("enable_motors", out.enable_motors);
   t.get("use_vel2", out.use_vel2);
   t.get("sonar", out.sonar);
+  t.get("autobaud", out.autobaud);
+  t.get("switch_to_baud", out.switch_to_baud, 0, 115200);
+  if (out.switch_to_baud != 0 && out.switch_to_baud != 9600 && out.switch_to_baud != 19200 &&
+      out.switch_to_baud != 38400 && out.switch_to_baud != 57600 && out.switch_to_baud != 115200) {
+    t.fail("switch_to_baud", "must be 0 or a HOSTBAUD rate (9600, 19200, 38400, 57600, 115200), got " +
+                                 std::to_string(out.switch_to_baud));
+  }
   if (out.pulse_period_ms >= out.cmd_timeout_ms) {
     t.fail("pulse_period_ms", "must be below cmd_timeout_ms (" + std::to_string(out.cmd_timeout_ms) +
                                   "), got " + std::to_string(out.pulse_period_ms));

@@ -50,6 +50,12 @@ P3dxEmulator::P3dxEmulator(const World& world, P3dxParams params)
 P3dxEmulator::P3dxEmulator(const World& world, P3dxParams params, core::Pose2 start)
     : world_(world), params_(std::move(params)), rng_(params_.seed), truth_(start) {
   sonar_on_ = params_.sonar_enabled_at_open;
+  host_baud_ = params_.host_baud;
+}
+
+int P3dxEmulator::host_baud() const {
+  std::lock_guard lock(mu_);
+  return host_baud_;
 }
 
 void P3dxEmulator::queue(std::vector<std::uint8_t> frame) {
@@ -122,6 +128,7 @@ void P3dxEmulator::close_session() {
   v_ = w_ = 0.0;
   encoder_stream_ = 0;
   vel2_mode_ = false;
+  host_baud_ = params_.host_baud;  // back to the power-up rate
 }
 
 void P3dxEmulator::handle(const Command& c, TimeNs now_ns) {
@@ -205,7 +212,12 @@ void P3dxEmulator::handle(const Command& c, TimeNs now_ns) {
       estop_ = true;
       target_v_ = target_w_ = target_vl_ = target_vr_ = 0.0;
       break;
-    default: break;  // BUMPSTALL, HOSTBAUD, SONARCYCLE...: accepted, no effect here
+    case 50: {
+      static constexpr int kRates[] = {9600, 19200, 38400, 57600, 115200};
+      if (v >= 0 && v <= 4 && host_baud_ != 0) host_baud_ = kRates[v];
+      break;
+    }
+    default: break;  // BUMPSTALL, SONARCYCLE...: accepted, no effect here
   }
 }
 

@@ -59,6 +59,8 @@ struct P3dxParams {
   TimeNs watchdog_ns = 2'000'000'000;
   TimeNs physics_step_ns = 5'000'000;   // integration step inside step()
   double battery_v = 13.0;
+  int host_baud = 9600;                 // the rate it listens at after power-up (0: any rate);
+                                        // HOSTBAUD changes it until CLOSE
   bool sonar_enabled_at_open = true;
   double sonar_max_range_m = 5.0;
 
@@ -93,6 +95,8 @@ class P3dxEmulator {
 
   core::Pose2 true_pose() const;
   P3dxTelemetry telemetry() const;
+  /// The serial rate the controller currently talks at (0: any).
+  int host_baud() const;
   const P3dxParams& params() const { return params_; }
   /// Places the robot (simulator set-up, kidnapping); odometry is untouched.
   void set_true_pose(const core::Pose2& p);
@@ -131,6 +135,7 @@ class P3dxEmulator {
   bool sonar_on_ = true;
   int encoder_stream_ = 0;  // ENCODER 1: ENCODERpac with every SIP
   bool vel2_mode_ = false;
+  int host_baud_ = 9600;
   double target_v_ = 0.0, target_w_ = 0.0;           // mm/s, deg/s
   double target_vl_ = 0.0, target_vr_ = 0.0;         // VEL2 mode, mm/s
   double v_ = 0.0, w_ = 0.0;                         // actual, mm/s and deg/s

@@ -93,7 +93,7 @@ std::size_t P3dxPtyServer::flush_output() {
     const ssize_t n = ::send(tcp_client_fd_, out_.data(), out_.size(), MSG_NOSIGNAL | MSG_DONTWAIT);
     if (n < 0 && errno != EAGAIN && errno != EWOULDBLOCK) close_tcp_client();
   }
-  if (!pty_.is_open()) {
+  if (!pty_.is_open() || !line_speeds_match()) {
     dropped_ += out_.size();
     return 0;
   }
@@ -102,8 +102,16 @@ std::size_t P3dxPtyServer::flush_output() {
   return r.bytes;
 }
 
+bool P3dxPtyServer::line_speeds_match() const {
+  // A UART at another rate hears only garbage: model it as hearing nothing, both ways.
+  const int emu_baud = emu_.host_baud();
+  const int client_baud = pty_.slave_baud();
+  return emu_baud == 0 || client_baud == 0 || emu_baud == client_baud;
+}
+
 std::size_t P3dxPtyServer::pump(TimeNs now_ns, int wait_ms) {
   drain_input(wait_ms);
+  if (!line_speeds_match()) in_.clear();
   if (!in_.empty()) emu_.receive(in_, now_ns);
   poll_tcp(now_ns);
   emu_.step(now_ns);
@@ -113,6 +121,7 @@ std::size_t P3dxPtyServer::pump(TimeNs now_ns, int wait_ms) {
 std::size_t P3dxPtyServer::pump(const rt::Clock& clock, int wait_ms) {
   drain_input(wait_ms);
   const TimeNs now = clock.now_ns();
+  if (!line_speeds_match()) in_.clear();
   if (!in_.empty()) emu_.receive(in_, now);
   poll_tcp(now);
   emu_.step(now);

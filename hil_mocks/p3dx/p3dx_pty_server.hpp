@@ -52,6 +52,7 @@ class P3dxPtyServer {
   P3dxEmulator& emu_;
   drivers::PtyPair pty_;
   void poll_tcp(TimeNs now_ns);
+  bool line_speeds_match() const;
   void close_tcp_client();
 
   std::vector<std::uint8_t> in_, out_;

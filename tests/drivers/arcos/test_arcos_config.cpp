@@ -35,6 +35,8 @@ request_config = false
 enable_motors = false
 use_vel2 = true
 sonar = false
+autobaud = true
+switch_to_baud = 38400
 )", "t.toml");
   const auto& a = c.arcos;
   CHECK(a.subclass == "p3dx");
@@ -51,6 +53,8 @@ sonar = false
   CHECK_FALSE(a.enable_motors);
   CHECK(a.use_vel2);
   CHECK_FALSE(a.sonar);
+  CHECK(a.autobaud);
+  CHECK(a.switch_to_baud == 38400);
 }
 
 TEST_CASE("arcos config: bad values are refused naming the key", "[drivers][arcos]") {
@@ -66,6 +70,7 @@ TEST_CASE("arcos config: bad values are refused naming the key", "[drivers][arco
   CHECK(error_of("[arcos]\npulse_period_ms = 1500\n").find("arcos.pulse_period_ms") != std::string::npos);
   CHECK(error_of("[arcos]\nlink_loss_ms = 2000\n").find("arcos.link_loss_ms") != std::string::npos);
   CHECK(error_of("[arcos]\ncmd_timeout_ms = 100\npulse_period_ms = 200\n").find("cmd_timeout_ms") != std::string::npos);
+  CHECK(error_of("[arcos]\nswitch_to_baud = 12345\n").find("arcos.switch_to_baud") != std::string::npos);
   CHECK(error_of("[arcos]\nmax_vel_mps = 9.0\n").find("bad.toml") != std::string::npos);
   CHECK(error_of("[arcos]\nmax_vel = 0.5\n").find("arcos.max_vel") != std::string::npos);  // typo
 }

@@ -491,3 +491,35 @@ TEST_CASE("p3dx hil: real-time runner on a thread, truth read concurrently", "[h
   CHECK(max_x > hil::test::kHallStart.x_m + 0.05);
   CHECK(c.robot().odom.x_m > 0.05);
 }
+
+TEST_CASE("p3dx hil: autobaud finds a robot at 38400, HOSTBAUD switches a 9600 one", "[hil][p3dx]") {
+  {
+    // A robot that listens at 38400 only: without autobaud no connection, with it one.
+    P3dxParams ep;
+    ep.host_baud = 38400;
+    arcos::ArcosParams cp = client_params();
+    cp.sync_reply_timeout_ms = 100;
+    Rig plain(ep, cp);
+    CHECK_FALSE(plain.connect());
+    cp.autobaud = true;
+    Rig rig(ep, cp);
+    REQUIRE(rig.connect());
+    CHECK(rig.client.baud() == 38400);
+  }
+  {
+    P3dxParams ep;  // 9600 at power-up
+    arcos::ArcosParams cp = client_params();
+    cp.autobaud = true;
+    cp.switch_to_baud = 38400;
+    Rig rig(ep, cp);
+    REQUIRE(rig.connect());
+    rig.run_ms(1000);
+    CHECK(rig.emu.host_baud() == 38400);
+    CHECK(rig.client.baud() == 38400);
+    CHECK(rig.client.state() == arcos::ClientState::kActive);
+    CHECK(rig.client.stats().link_losses == 0);
+    const std::uint64_t sips = rig.client.stats().sips;
+    rig.run_ms(500);
+    CHECK(rig.client.stats().sips >= sips + 4);  // SIPs keep coming at the new rate
+  }
+}
