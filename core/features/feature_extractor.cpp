@@ -268,6 +268,7 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
     // fit is clearly worse than that (more would follow the noise and cost time).
     fp.target_rms_m = P.curve_target_rms_sigmas * sig;
     fp.parameter_corrections = 1;
+    fp.param_smoothing_half_window = 2;
     // Long runs are fitted to every stride-th point (the shape needs far fewer points than a
     // full scan gives; the cost is linear in them); residuals are then taken over all points.
     const int stride = std::max(1, (m + P.curve_fit_max_points - 1) / std::max(1, P.curve_fit_max_points));
@@ -282,15 +283,15 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
     double robust_sigma = sig;
     for (int it = 0; it < P.curve_lmeds_iterations; ++it) {
       for (int k = 0; k < mf; ++k) {
-        const double r = (curve.eval(w.fit.u[k]) - w.dec[k]).norm();
-        w.scratch[k] = r * r;
+        w.moved[k] = curve.eval(w.fit.u[k]);  // the curve point, for the second loop
+        w.scratch[k] = (w.moved[k] - w.dec[k]).squaredNorm();
       }
       std::nth_element(w.scratch.begin(), w.scratch.begin() + mf / 2, w.scratch.begin() + mf);
       robust_sigma = std::max(0.25 * P.range_noise_min_m, 1.4826 * std::sqrt(w.scratch[mf / 2]));
       const double clamp = P.curve_lmeds_clamp_sigmas * robust_sigma;
       int moved = 0;
       for (int k = 0; k < mf; ++k) {
-        const Vec2 c = curve.eval(w.fit.u[k]);
+        const Vec2 c = w.moved[k];
         const Vec2 r = w.dec[k] - c;
         const double d = r.norm();
         if (d > clamp) {
@@ -309,7 +310,7 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
       curve = refit;
     }
     // Inliers and their residual against all the measured points (parameters interpolated
-    // between the fitted ones, then two Gauss-Newton steps).
+    // between the fitted ones, then a Gauss-Newton step).
     const double band = P.lmeds_inlier_sigmas * std::max(robust_sigma, sig);
     int count = 0, first = -1, last = -1;
     double sum2 = 0.0;
@@ -318,7 +319,7 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
       const int k0 = w.dec_index[j], k1 = w.dec_index[std::min(j + 1, mf - 1)];
       const double t = k1 > k0 ? static_cast<double>(k - k0) / (k1 - k0) : 0.0;
       double u = w.fit.u[j] + t * (w.fit.u[std::min(j + 1, mf - 1)] - w.fit.u[j]);
-      u = curve.project_step(pts[b + k], curve.project_step(pts[b + k], u));
+      u = curve.project_step(pts[b + k], u);
       const double d = (curve.eval(u) - pts[b + k]).norm();
       if (d <= band) {
         ++count;

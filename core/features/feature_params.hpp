@@ -65,7 +65,7 @@ struct FeatureParams {
   /// A curve whose fit is worse than curve_max_rms_sigmas * sigma falls back to its line pieces.
   double curve_max_rms_sigmas = 2.0;
   double curve_target_rms_sigmas = 1.2;
-  int curve_fit_max_points = 160;  // longer runs are fitted to every k-th point (speed)  // control points are added while the RMS is above
+  int curve_fit_max_points = 80;   // longer runs are fitted to every k-th point (speed)  // control points are added while the RMS is above
   int curve_lmeds_iterations = 2;      // LMedS correction passes on curves
   double curve_lmeds_clamp_sigmas = 2.5;  // residuals beyond this robust sigma are pulled in
 

@@ -40,22 +40,32 @@ bool cholesky_solve(std::array<double, kN * kN>& A, std::array<Vec2, kN>& B, int
   return true;
 }
 
-void chord_length_params(std::span<const Vec2> pts, std::span<double> u) {
-  const std::size_t m = pts.size();
-  u[0] = 0.0;
-  for (std::size_t k = 1; k < m; ++k) u[k] = u[k - 1] + (pts[k] - pts[k - 1]).norm();
-  const double total = u[m - 1];
-  if (total > 0.0) {
-    for (std::size_t k = 1; k < m; ++k) u[k] /= total;
-  } else {
-    for (std::size_t k = 1; k < m; ++k) u[k] = static_cast<double>(k) / static_cast<double>(m - 1);
-  }
-  u[m - 1] = 1.0;
-}
-
 double weight_at(std::span<const double> w, std::size_t k) { return w.empty() ? 1.0 : w[k]; }
 
 }  // namespace
+
+void chord_length_params(std::span<const Vec2> pts, std::span<double> u, int half_window) {
+  const int m = static_cast<int>(pts.size());
+  const int h = std::max(0, half_window);
+  auto smoothed = [&](int k) {
+    if (h == 0) return pts[k];
+    const int a = std::max(0, k - h), b = std::min(m - 1, k + h);
+    Vec2 c = Vec2::Zero();
+    for (int i = a; i <= b; ++i) c += pts[i];
+    return Vec2(c / (b - a + 1));
+  };
+  u[0] = 0.0;
+  Vec2 prev = smoothed(0);
+  for (int k = 1; k < m; ++k) {
+    const Vec2 cur = smoothed(k);
+    // A floor keeps the parameters strictly increasing where (smoothed) points coincide.
+    u[k] = u[k - 1] + std::max((cur - prev).norm(), 1e-12);
+    prev = cur;
+  }
+  const double total = u[m - 1];
+  for (int k = 1; k < m; ++k) u[k] /= total;
+  u[m - 1] = 1.0;
+}
 
 LineFit fit_line_tls(std::span<const Vec2> points, std::span<const double> weights) {
   LineFit out;
@@ -121,7 +131,7 @@ BSplineFitResult fit_bspline_fixed(std::span<const Vec2> points, int degree, int
   if (p < 1 || p > kMaxDegree || n < p + 1 || n > kMaxControlPoints || m < n || m > kMaxFitPoints)
     return res;
   std::span<double> u(ws.u.data(), m);
-  if (init_params) chord_length_params(points, u);
+  if (init_params) chord_length_params(points, u, 0);
 
   // Knots by averaging the parameters (Piegl and Tiller eq. 9.69): every span gets points.
   std::array<double, kMaxKnots> knots{};
@@ -169,8 +179,9 @@ BSplineFitResult fit_bspline_fixed(std::span<const Vec2> points, int degree, int
   }
   double sum2 = 0.0, mx = 0.0;
   for (int k = 0; k < m; ++k) {
-    // Two Gauss-Newton steps from the fit's parameter: the foot point to well under the noise.
-    u[k] = out.project_step(points[k], out.project_step(points[k], u[k]));
+    // A Gauss-Newton step from the fit's (corrected) parameter: the foot point to well under
+    // the noise.
+    u[k] = out.project_step(points[k], u[k]);
     const double d = (out.eval(u[k]) - points[k]).norm();
     sum2 += d * d;
     mx = std::max(mx, d);
@@ -209,12 +220,14 @@ BSplineFitResult fit_bspline(std::span<const Vec2> points, const BSplineFitParam
   const double turn = run_bending_rad(points, params);
   int n = p + 1 + static_cast<int>(turn / std::max(params.max_turn_per_span_rad, 1e-3));
   n = std::clamp(n, p + 1, std::max(p + 1, cap));
-  res = fit_bspline_fixed(points, p, n, params.parameter_corrections, true, ws, out, weights);
+  chord_length_params(points, std::span<double>(ws.u.data(), m), params.param_smoothing_half_window);
+  res = fit_bspline_fixed(points, p, n, params.parameter_corrections, false, ws, out, weights);
   while (res.ok && params.target_rms_m > 0.0 && res.rms_m > params.target_rms_m && n < cap) {
     n = std::min(cap, n + std::max(1, (n - p) / 2));
     BSpline2 trial;
+    // Each trial starts from the parameters the last one left (already corrected).
     const BSplineFitResult r2 =
-        fit_bspline_fixed(points, p, n, params.parameter_corrections, true, ws, trial, weights);
+        fit_bspline_fixed(points, p, n, params.parameter_corrections, false, ws, trial, weights);
     if (!r2.ok) break;
     // Always take it: ws.u now holds the trial's parameters, which callers read.
     res = r2;

@@ -28,6 +28,10 @@ struct BSplineFitParams {
   /// Control points are added (up to the caps) while the fit's RMS is above this. 0 disables.
   /// The default suits exact data; the feature extractor sets it from the range noise.
   double target_rms_m = 1e-4;
+  /// Chord lengths over a running mean of 2 h + 1 points (h this) for the first parameters: with
+  /// range noise above the point spacing (a scan at range) raw chord lengths are mostly noise.
+  /// 0 for exact data.
+  int param_smoothing_half_window = 0;
   /// Passes of parameter correction after the first solve.
   int parameter_corrections = 2;
   /// Chords used to measure the bending of the run are at least this long (noise immunity).
@@ -58,6 +62,10 @@ struct LineFit {
 };
 /// [rt] Weighted (weights may be empty: all 1) total-least-squares line.
 LineFit fit_line_tls(std::span<const Vec2> points, std::span<const double> weights = {});
+
+/// [rt] Normalised chord-length parameters in [0, 1] over the points smoothed by a running mean
+/// of 2 half_window + 1 points (0: the raw chord lengths).
+void chord_length_params(std::span<const Vec2> points, std::span<double> u, int half_window);
 
 /// [rt] Total turning of the run's tangent over chords of at least params.bend_chord_min_m.
 double run_bending_rad(std::span<const Vec2> points, const BSplineFitParams& params);
