@@ -106,7 +106,7 @@ bool run_offline(const OfflineOptions& opt, OfflineResult& res) {
       res.laser_offset_source = reader.laser_offset_source();
       loc = std::make_unique<core::Localizer>(opt.features, lp, opt.map);
       // The map frame starts at the first pose of the log, as the log's own poses do.
-      loc->reset(res.known_poses ? rec->pose : rec->odom);
+      loc->reset(res.known_poses && rec->kind == io::CarmenKind::kFlaser ? rec->pose : rec->odom);
       first_t = t;
       last_odo = rec->odom;
       char buf[256];
@@ -120,8 +120,10 @@ bool run_offline(const OfflineOptions& opt, OfflineResult& res) {
     const Pose2 odo = rec->odom;
     const std::uint64_t a0 = rt::total_allocations();
     const auto t0 = std::chrono::steady_clock::now();
+    // Given poses: FLASER's first triple (CARMEN's corrected-pose slot); ROBOTLASER1's robot pose.
+    const Pose2 given = rec->kind == io::CarmenKind::kFlaser ? rec->pose : rec->odom;
     const core::LocalizationResult r =
-        res.known_poses ? loc->process_known_pose(rec->scan, rec->pose) : loc->process(rec->scan, odo);
+        res.known_poses ? loc->process_known_pose(rec->scan, given) : loc->process(rec->scan, odo);
     const auto t1 = std::chrono::steady_clock::now();
     allocations += rt::total_allocations() - a0;
     latency_us.push_back(std::chrono::duration<double, std::micro>(t1 - t0).count());

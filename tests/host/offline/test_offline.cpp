@@ -183,9 +183,14 @@ TEST_CASE("splam-offline over ACES: 100x real time, no allocation per scan, corr
   eval::OfflineOptions opt;
   opt.log = log;
   opt.out_dir = dir;
+#ifdef SPLAM_SANITIZED
+  opt.max_scans = 300;  // Debug + sanitizers: the whole log takes longer than the test timeout
+#endif
   eval::OfflineResult res;
   REQUIRE(eval::run_offline(opt, res));
+#ifndef SPLAM_SANITIZED
   CHECK(res.summary.scans == 7374);
+#endif
   CHECK(res.issues == 0);
   CHECK_FALSE(res.known_poses);
   if (splam::rt::alloc_hook_installed()) CHECK(res.summary.allocations_after_init == 0);
