@@ -8,6 +8,7 @@
 #include <string>
 #include <string_view>
 
+#include "core/features/feature_params.hpp"
 #include "core/localization/localizer.hpp"
 #include "core/map/feature_map.hpp"
 #include "drivers/arcos/arcos_params.hpp"
@@ -22,6 +23,7 @@ namespace splam::host {
 struct SplamConfig {
   drivers::arcos::ArcosParams arcos;  // [arcos] (port/baud from [serial.arcos])
   io::CarmenSettings carmen;          // [carmen] (splam-offline's log reading)
+  core::FeatureParams features;       // [features]
   core::LocalizerParams localization;  // [localization]
   rt::LogConfig log;              // [log]
   core::MapParams map;            // [map]
@@ -31,6 +33,7 @@ struct SplamConfig {
 
 void read_section(TableReader& t, drivers::arcos::ArcosParams& out);  // section_arcos.cpp
 void read_section(TableReader& t, io::CarmenSettings& out);  // io/section_carmen.cpp
+void read_section(TableReader& t, core::FeatureParams& out);  // section_features.cpp
 void read_section(TableReader& t, core::LocalizerParams& out);   // section_localization.cpp
 void read_section(TableReader& t, rt::LogConfig& out);          // section_log.cpp
 void read_section(TableReader& t, core::MapParams& out);        // section_map.cpp
