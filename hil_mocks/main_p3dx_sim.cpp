@@ -2,7 +2,10 @@
 // (splamd, ARIA's demos, ...). Prints the device path alone on the first line of standard output
 // (flushed), then runs in real time until SIGTERM or SIGINT.
 //
-//   p3dx-sim [--world FILE] [--subclass p3dx|p3dx-sh] [--link PATH] [--tcp PORT]
+//   p3dx-sim [--world FILE] [--subclass p3dx|p3dx-sh] [--link PATH] [--baud N] [--tcp PORT]
+//
+// --baud is the rate the controller listens at after power-up (default 9600, 0: any); a client
+// at another rate hears nothing until it finds this one (HOSTBAUD then changes it until CLOSE).
 //
 // --link makes PATH a symlink to the pty (a stable name, like a udev rule would give).
 // --tcp PORT also serves ARCOS on TCP (127.0.0.1, as MobileSim on 8101): one client at a time,
@@ -29,7 +32,7 @@ volatile std::sig_atomic_t g_stop = 0;
 void on_signal(int) { g_stop = 1; }
 
 int usage(const char* why) {
-  std::fprintf(stderr, "p3dx-sim: %s\nusage: p3dx-sim [--world FILE] [--subclass p3dx|p3dx-sh] [--link PATH] [--tcp PORT]\n", why);
+  std::fprintf(stderr, "p3dx-sim: %s\nusage: p3dx-sim [--world FILE] [--subclass p3dx|p3dx-sh] [--link PATH] [--baud N] [--tcp PORT]\n", why);
   return 2;
 }
 
@@ -39,6 +42,7 @@ int main(int argc, char** argv) {
   using namespace splam;
   std::string world_path, subclass = "p3dx-sh", link;
   int tcp_port = -1;
+  int baud = 9600;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto value = [&]() -> const char* { return i + 1 < argc ? argv[++i] : nullptr; };
@@ -54,6 +58,14 @@ int main(int argc, char** argv) {
       const char* v = value();
       if (!v) return usage("--link needs a path");
       link = v;
+    } else if (a == "--baud") {
+      const char* v = value();
+      char* end = nullptr;
+      const long b = v ? std::strtol(v, &end, 10) : -1;
+      if (!v || *end != '\0' || (b != 0 && b != 9600 && b != 19200 && b != 38400 && b != 57600 && b != 115200)) {
+        return usage("--baud needs 0, 9600, 19200, 38400, 57600 or 115200");
+      }
+      baud = static_cast<int>(b);
     } else if (a == "--tcp") {
       const char* v = value();
       char* end = nullptr;
@@ -71,6 +83,7 @@ int main(int argc, char** argv) {
   if (!hil::p3dx::P3dxParams::for_subclass(subclass, params)) {
     return usage(("unknown subclass '" + subclass + "' (p3dx or p3dx-sh)").c_str());
   }
+  params.host_baud = baud;
   if (world_path.empty()) world_path = host::config_path("worlds/corridors.json").string();
 
   std::optional<hil::World> world;

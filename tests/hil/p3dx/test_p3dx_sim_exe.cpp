@@ -88,13 +88,14 @@ int wait_exit(pid_t& pid, int timeout_ms) {
 
 TEST_CASE("p3dx-sim: prints its pty, serves a real client, exits cleanly on SIGTERM", "[hil][p3dx]") {
   Child c;
-  spawn(c, {sim_exe().string(), "--subclass", "p3dx"});
+  spawn(c, {sim_exe().string(), "--subclass", "p3dx", "--baud", "38400"});
   const std::string path = read_line(c.out_fd, 10000);
   REQUIRE(path.rfind("/dev/pts/", 0) == 0);
 
   arcos::ArcosClient client;
   arcos::ArcosParams p;
   p.port = path;
+  p.baud = 38400;
   p.link_loss_ms = 500;  // wall-clock test on a loaded machine: the widest allowed margin
   std::string err;
   REQUIRE(client.configure(p, &err) == arcos::ArcosStatus::kOk);
@@ -126,6 +127,7 @@ TEST_CASE("p3dx-sim: prints its pty, serves a real client, exits cleanly on SIGT
 TEST_CASE("p3dx-sim: refuses an unknown subclass and a missing world with a message", "[hil][p3dx]") {
   for (const auto& args : {std::vector<std::string>{sim_exe().string(), "--subclass", "box"},
                            std::vector<std::string>{sim_exe().string(), "--world", "/nonexistent/w.json"},
+                           std::vector<std::string>{sim_exe().string(), "--baud", "1234"},
                            std::vector<std::string>{sim_exe().string(), "--bogus"}}) {
     Child c;
     spawn(c, args);
