@@ -2,8 +2,15 @@
 // buildings of gmapping-corrected/). Skipped where ../shared/data is absent.
 #include <catch2/catch.hpp>
 
+#include <unistd.h>
+
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <iterator>
+#include <nlohmann/json.hpp>
 #include <memory>
 #include <string>
 #include <vector>
@@ -126,4 +133,42 @@ TEST_CASE("CARMEN logs of curved buildings: acapulco, edmonton, fhw", "[features
     check(j, !cluttered);
     if (cluttered) WARN(log << " coverage " << double(j.covered) / j.valid << " (goal 0.80, not checked)");
   }
+}
+
+TEST_CASE("splam-features writes the features of the real scan as map.json features and an SVG", "[features][shared][tool]") {
+  const auto capture = splam::test::shared_file_or_skip("scip/urg04lx-ug01-gd-0044-0725-01.bin");
+  const auto tool = splam::test::binary_dir() / "bin" / "splam-features";
+  if (!std::filesystem::exists(tool)) splam::test::skip_test("splam-features is not built");
+  const auto dir = std::filesystem::temp_directory_path() / ("splam_features_test_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  const std::string cmd = tool.string() + " --scan " + capture.string() + " --svg " + (dir / "f.svg").string() +
+                          " --json " + (dir / "f.json").string() + " > " + (dir / "out.txt").string();
+  REQUIRE(std::system(cmd.c_str()) == 0);
+  std::ifstream in(dir / "f.json");
+  const auto doc = nlohmann::json::parse(in);
+  CHECK(doc.at("format") == "splam-map/1");
+  CHECK(doc.at("frame") == "sensor");
+  REQUIRE(doc.at("features").size() >= 3);
+  for (const auto& f : doc.at("features")) {
+    const std::string kind = f.at("kind");
+    const int degree = f.at("degree");
+    const auto n = f.at("control_points").size();
+    CHECK((kind == "line" || kind == "curve"));
+    if (kind == "line") CHECK((degree == 1 && n == 2));
+    else CHECK(degree == 3);
+    CHECK(f.at("knots").size() == n + degree + 1);
+    CHECK(f.at("length_m").get<double>() > 0.0);
+  }
+  std::ifstream svg(dir / "f.svg");
+  const std::string text((std::istreambuf_iterator<char>(svg)), std::istreambuf_iterator<char>());
+  CHECK(text.find("<svg") != std::string::npos);
+  CHECK(text.find("features") != std::string::npos);
+  // A bad file is refused with a message naming it.
+  const std::string bad = tool.string() + " --scan " + (dir / "missing.bin").string() + " 2> " +
+                          (dir / "err.txt").string();
+  CHECK(std::system(bad.c_str()) != 0);
+  std::ifstream err(dir / "err.txt");
+  const std::string etext((std::istreambuf_iterator<char>(err)), std::istreambuf_iterator<char>());
+  CHECK(etext.find("missing.bin") != std::string::npos);
+  std::filesystem::remove_all(dir);
 }
