@@ -141,6 +141,7 @@ void ArcosClient::start_handshake(TimeNs now_ns) {
   hs_ = Hs::kSync;
   sync_n_ = 0;
   tries_ = 0;
+  hs_settle_until_ns_ = -1;
   send_cmd(Cmd::kSync0);
   hs_deadline_ns_ = now_ns + params_.sync_reply_timeout_ms * kMs;
 }
@@ -176,7 +177,36 @@ void ArcosClient::step(TimeNs now_ns) {
   }
 }
 
+void ArcosClient::begin_settle(TimeNs now_ns) {
+  // Replies and SIPs already on the wire would answer the next SYNC0 out of phase, and every
+  // out-of-phase answer would trigger another SYNC0 (a livelock seen after a silent link): let the
+  // line go quiet, drop what came, then start at SYNC0 with nothing in flight.
+  ++stats_.handshake_restarts;
+  events_ |= kEventHandshakeRestart;
+  hs_ = Hs::kSync;
+  sync_n_ = 0;
+  hs_settle_until_ns_ = now_ns + kSettleMs * kMs;
+}
+
 void ArcosClient::step_handshake(TimeNs now_ns) {
+  if (hs_settle_until_ns_ >= 0) {
+    for (;;) {  // discard
+      const IoResult r = port_.read_some(rx_buf_, 0);
+      if (r.status == IoStatus::kDisconnected || r.status == IoStatus::kError) {
+        port_.close();
+        hs_settle_until_ns_ = -1;
+        next_port_try_ns_ = now_ns + params_.reconnect_period_ms * kMs;
+        return;
+      }
+      if (r.status != IoStatus::kOk || r.bytes == 0) break;
+    }
+    if (now_ns < hs_settle_until_ns_) return;
+    hs_settle_until_ns_ = -1;
+    parser_.reset();
+    send_cmd(Cmd::kSync0);
+    hs_deadline_ns_ = now_ns + params_.sync_reply_timeout_ms * kMs;
+    return;
+  }
   // Read whatever arrived; packets drive the sequence.
   for (;;) {
     const IoResult r = port_.read_some(rx_buf_, 0);
@@ -280,20 +310,11 @@ void ArcosClient::on_handshake_packet(const Packet& p, TimeNs now_ns) {
   if (is_sip) {
     // Already open (streaming from an earlier session): close it and start again.
     send_cmd(Cmd::kClose);
-    ++stats_.handshake_restarts;
-    events_ |= kEventHandshakeRestart;
-    sync_n_ = 0;
-    send_cmd(Cmd::kSync0);
-    hs_deadline_ns_ = now_ns + params_.sync_reply_timeout_ms * kMs;
+    begin_settle(now_ns);
     return;
   }
   if (p.type != sync_n_) {
-    // Out of sequence: restart at SYNC0.
-    ++stats_.handshake_restarts;
-    events_ |= kEventHandshakeRestart;
-    sync_n_ = 0;
-    send_cmd(Cmd::kSync0);
-    hs_deadline_ns_ = now_ns + params_.sync_reply_timeout_ms * kMs;
+    begin_settle(now_ns);  // out of sequence: restart at SYNC0
     return;
   }
   if (sync_n_ < 2) {
@@ -304,9 +325,7 @@ void ArcosClient::on_handshake_packet(const Packet& p, TimeNs now_ns) {
   }
   SyncReply reply;
   if (decode_sync_reply(p, reply) != DecodeStatus::kOk) {
-    sync_n_ = 0;
-    send_cmd(Cmd::kSync0);
-    hs_deadline_ns_ = now_ns + params_.sync_reply_timeout_ms * kMs;
+    begin_settle(now_ns);
     return;
   }
   identity_ = reply;

@@ -136,6 +136,7 @@ class ArcosClient {
   void start_handshake(TimeNs now_ns);
   void try_open_port(TimeNs now_ns);
   void step_handshake(TimeNs now_ns);
+  void begin_settle(TimeNs now_ns);
   void on_handshake_packet(const Packet& p, TimeNs now_ns);
   void read_input(TimeNs now_ns);
   void on_packet(const Packet& p, TimeNs now_ns);
@@ -163,6 +164,8 @@ class ArcosClient {
   int sync_n_ = 0;
   int tries_ = 0;
   TimeNs hs_deadline_ns_ = 0;
+  TimeNs hs_settle_until_ns_ = -1;  // >= 0: waiting for the line to go quiet before SYNC0
+  static constexpr TimeNs kSettleMs = 150;  // > one SIP period: the stream stops after CLOSE
   TimeNs next_port_try_ns_ = 0;
   bool reconnecting_ = false;
   int baud_index_ = 0;  // autobaud: index into the rates tried
