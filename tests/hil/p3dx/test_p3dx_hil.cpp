@@ -523,3 +523,40 @@ TEST_CASE("p3dx hil: autobaud finds a robot at 38400, HOSTBAUD switches a 9600 o
     CHECK(rig.client.stats().sips >= sips + 4);  // SIPs keep coming at the new rate
   }
 }
+
+TEST_CASE("p3dx hil: real time, the robot goes silent and comes back: reconnects (no handshake livelock)", "[hil][p3dx]") {
+  // Regression: after a silent link the client's SYNC0 retries and the robot's stale SIPs were
+  // answered out of phase forever. Real time on purpose (the in-flight bytes matter).
+  hil::World world = hil::World::load_string(hil::test::kHall30m, "hall");
+  P3dxEmulator emu(world, {});
+  P3dxPtyServer server(emu);
+  std::string err;
+  REQUIRE(server.open(&err));
+  splam::rt::MonotonicClock clock;
+  P3dxRealtimeRunner runner(server, clock);
+  arcos::ArcosClient c;
+  arcos::ArcosParams p = client_params();
+  p.port = server.slave_path();
+  REQUIRE(c.configure(p, &err) == arcos::ArcosStatus::kOk);
+  runner.start();
+  REQUIRE(c.activate(clock.now_ns(), &err) == arcos::ArcosStatus::kOk);
+  auto wait_for = [&](arcos::ClientState s, TimeNs timeout_ms) {
+    const TimeNs t0 = clock.now_ns();
+    while (c.state() != s && clock.now_ns() - t0 < timeout_ms * kMs) {
+      c.step(clock.now_ns());
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    return c.state() == s;
+  };
+  REQUIRE(wait_for(arcos::ClientState::kActive, 10'000));
+  for (int round = 0; round < 2; ++round) {
+    runner.stop();  // silent, the port stays
+    REQUIRE(wait_for(arcos::ClientState::kLinkLost, 5000));
+    wait_for(arcos::ClientState::kActive, 400);  // the client retries into the silence
+    runner.start();
+    REQUIRE(wait_for(arcos::ClientState::kActive, 5000));
+  }
+  CHECK(c.stats().reconnects == 2);
+  CHECK(c.stats().handshake_restarts < 40);
+  runner.stop();
+}
