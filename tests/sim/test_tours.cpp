@@ -62,6 +62,11 @@ TEST_CASE("sim rotunda out-and-back tour: ATE RMSE <= 5 cm, heading <= 1.5 deg",
 }
 
 TEST_CASE("sim corridors main loop: error at loop closure <= 1 percent of distance", "[sim]") {
+#ifdef SPLAM_SANITIZED
+  // Debug + sanitizers take about 8 minutes for this run, near the test timeout; the box-room run
+  // of test_lockstep.cpp covers the harness there.
+  splam::test::skip_test("the corridors loop is too slow under sanitizers");
+#endif
   const TourRun run = run_config_tour("corridors-loop");
   CHECK(run.result.final_pos_err_m <= 0.01 * run.result.distance_m);
 }
