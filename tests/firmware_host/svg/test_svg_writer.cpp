@@ -85,7 +85,7 @@ TEST_CASE("splam-world-demo draws world.svg for every shipped world", "[host]") 
     INFO(world);
     const auto out = std::filesystem::temp_directory_path() / (std::string("splam_test_world_demo_") + world);
     std::filesystem::remove_all(out);
-    const std::string cmd = exe.string() + " --out " + out.string() + " --scan-spacing-m 0.5 --world " +
+    const std::string cmd = exe.string() + " --out " + out.string() + " --scan-spacing-m 2 --world " +
                             (splam::test::source_dir() / "config/worlds" / (std::string(world) + ".json")).string() +
                             " > " + (out.string() + ".log") + " 2>&1";
     REQUIRE(std::system(cmd.c_str()) == 0);

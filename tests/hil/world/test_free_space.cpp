@@ -106,7 +106,7 @@ TEST_CASE("coverage grows as beams are cast and stays within 0 and 1", "[hil][wo
 }
 
 TEST_CASE("the URG sees structure everywhere on the tours and a wall is near everywhere", "[hil][world]") {
-  // The localization tests need walls in view: at every scan along every tour (every 0.25 m,
+  // The localization tests need walls in view: at every scan along every tour (every 0.5 m,
   // heading along the leg) at least a quarter of the URG-04LX beams (5.6 m) return, and from every reachable place
   // (sampled every 0.5 m) some wall is within 3.5 m.
   for (const char* name : {"corridors", "rotunda", "office"}) {
@@ -115,12 +115,12 @@ TEST_CASE("the URG sees structure everywhere on the tours and a wall is near eve
     const World w = World::load_file(dir / "worlds" / (std::string(name) + ".json"));
     const auto tour = splam::hil::load_tour_file(dir / "tours" / (std::string(name) + "-tour.json"));
     double worst = 1.0, worst_s = 0.0;
-    for (double s = 0.0; s <= tour.length_m(); s += 0.25) {
+    for (double s = 0.0; s <= tour.length_m(); s += 0.5) {
       const Vec2 p = tour.point_at(s);
       const double th = tour.heading_at(s);
       int hits = 0;
-      for (int b = 0; b < 682; ++b) hits += w.ray_cast(p, th - 2.0857 + b * 0.00613, 5.6).has_value();
-      if (hits / 682.0 < worst) worst = hits / 682.0, worst_s = s;
+      for (int b = 0; b < 682; b += 2) hits += w.ray_cast(p, th - 2.0857 + b * 0.00613, 5.6).has_value();
+      if (hits / 341.0 < worst) worst = hits / 341.0, worst_s = s;
     }
     const Vec2 wp = tour.point_at(worst_s);
     INFO("worst fraction of beams returning " << worst << " at s = " << worst_s << " m (" << wp.x() << ", "

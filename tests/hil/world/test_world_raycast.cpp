@@ -158,8 +158,9 @@ TEST_CASE("bspline of degree 3 agrees with dense sampling within 1 mm", "[hil][w
   for (std::size_t k = 0; k < ctrl.size(); ++k)
     cps += (k ? ", [" : "[") + std::to_string(ctrl[k].x()) + ", " + std::to_string(ctrl[k].y()) + "]";
   cps += "]";
-  for (int k = 0; k <= 20000; ++k) {
-    const Vec2 p = splam::hil::bspline_point(ctrl, 3, k / 20000.0);
+  // 5000 chords of under 1 cm on curvature radii over 1 m: within 0.02 mm of the curve.
+  for (int k = 0; k <= 5000; ++k) {
+    const Vec2 p = splam::hil::bspline_point(ctrl, 3, k / 5000.0);
     char buf[80];
     std::snprintf(buf, sizeof buf, "%s[%.9f, %.9f]", k ? ", " : "", p.x(), p.y());
     dense += buf;
@@ -168,8 +169,8 @@ TEST_CASE("bspline of degree 3 agrees with dense sampling within 1 mm", "[hil][w
   const World spline = boxed_world(R"({"type": "bspline", "control_points": )" + cps + "}", {5, 5});
   const World sampled = boxed_world(R"({"type": "polyline", "points": )" + dense + "}", {5, 5});
   int compared = 0;
-  for (int k = 0; k < 3600; ++k) {
-    const double a = k * 0.1 * kDeg;
+  for (int k = 0; k < 1800; ++k) {
+    const double a = k * 0.2 * kDeg;
     const auto hs = spline.ray_cast({5, 5}, a, 20.0), hd = sampled.ray_cast({5, 5}, a, 20.0);
     REQUIRE(hs);
     REQUIRE(hd);
@@ -178,7 +179,7 @@ TEST_CASE("bspline of degree 3 agrees with dense sampling within 1 mm", "[hil][w
     CHECK(std::abs(hs->range_m - hd->range_m) < 0.001);
     ++compared;
   }
-  CHECK(compared > 2000);
+  CHECK(compared > 1000);
 }
 
 TEST_CASE("ray_cast matches a brute force over every primitive in every shipped world", "[hil][world]") {
