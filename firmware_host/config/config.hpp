@@ -12,6 +12,7 @@
 #include "core/localization/localizer.hpp"
 #include "core/map/feature_map.hpp"
 #include "drivers/arcos/arcos_params.hpp"
+#include "drivers/scip/urg_config.hpp"
 #include "drivers/serial/serial_config.hpp"
 #include "firmware_host/config/toml_reader.hpp"
 #include "firmware_host/io/carmen_log.hpp"
@@ -28,6 +29,7 @@ struct SplamConfig {
   rt::LogConfig log;              // [log]
   core::MapParams map;            // [map]
   rt::RtConfig rt;                // [rt]
+  drivers::scip::UrgConfig scip;  // [scip] (device/baud/reconnect from [serial.scip])
   drivers::SerialConfig serial;   // [serial]
 };
 
@@ -38,10 +40,13 @@ void read_section(TableReader& t, core::LocalizerParams& out);   // section_loca
 void read_section(TableReader& t, rt::LogConfig& out);          // section_log.cpp
 void read_section(TableReader& t, core::MapParams& out);        // section_map.cpp
 void read_section(TableReader& t, rt::RtConfig& out);           // section_rt.cpp
+void read_section(TableReader& t, drivers::scip::UrgConfig& out);  // section_scip.cpp
 void read_section(TableReader& t, drivers::SerialConfig& out);  // section_serial.cpp
 
 /// The ARCOS driver's parameters: [arcos] plus the device of [serial.arcos].
 drivers::arcos::ArcosParams arcos_params(const SplamConfig& c);  // section_arcos.cpp
+/// The URG client's parameters: [scip] plus the device of [serial.scip].
+drivers::scip::UrgConfig urg_config(const SplamConfig& c);  // section_scip.cpp
 
 /// Loads and validates a config file; throws ConfigError naming file, line and key.
 SplamConfig load_config(const std::filesystem::path& file);
