@@ -223,6 +223,7 @@ void ArcosClient::step_handshake(TimeNs now_ns) {
       in = in.subspan(used);
       if (got) {
         on_handshake_packet(packet_, now_ns);
+        if (hs_settle_until_ns_ >= 0) return;  // the rest is dropped while the line settles
         if (state_ == ClientState::kActive || !port_.is_open()) {
           // The rest of this read belongs to the active session (later SIPs): keep parsing.
           if (state_ == ClientState::kActive) {
