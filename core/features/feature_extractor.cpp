@@ -55,6 +55,7 @@ struct FeatureExtractor::Workspace {
   std::array<Vec2, kMaxBeams> moved{};  // curve points after the LMedS correction
   std::array<Vec2, kMaxBeams> dec{};    // the points a curve is fitted to (every stride-th)
   std::array<int, kMaxBeams> dec_index{};
+  std::array<Feature, 8> curve_parts{};  // the parts of a split curve before they are kept
   BSplineFitWorkspace fit;
   int beam_count = 0;
 };
@@ -254,8 +255,10 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
 
   // ---- a curve over points b..e: cubic B-spline, then the LMedS correction. False when the
   // curve does not fit (the caller falls back to lines).
-  auto emit_curve = [&](int piece_first, int piece_last) {
-    const int b = w.pieces[piece_first].b, e = w.pieces[piece_last].e;
+  // One curve over points b..e (within the run of pieces piece_first..piece_last) into f; false
+  // when it does not fit. wants_split: it would need more control points than it may have.
+  auto fit_curve_range = [&](int b, int e, int piece_first, int piece_last, Feature& f, bool& wants_split) {
+    wants_split = false;
     const int m = e - b + 1;
     if (m < std::max(P.min_points, 4 * P.curve_min_points_per_control)) return false;
     const double sig = mean_sigma(b, e);
@@ -280,6 +283,8 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
     std::span<const Vec2> run(w.dec.data(), mf);
     BSplineFitResult res = fit_bspline(run, fp, w.fit, curve);
     if (!res.ok || curve.degree() != 3) return false;
+    const int ctrl_cap = std::min(kMaxControlPoints, mf / std::max(1, P.curve_min_points_per_control));
+    if (curve.control_count() >= ctrl_cap && res.rms_m > fp.target_rms_m) wants_split = true;
     double robust_sigma = sig;
     for (int it = 0; it < P.curve_lmeds_iterations; ++it) {
       for (int k = 0; k < mf; ++k) {
@@ -335,10 +340,10 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
     double line_s2 = 0.0;
     int line_n = 0;
     for (int q = piece_first; q <= piece_last; ++q) {
-      const Piece& pc = w.pieces[q];
-      const int n = pc.e - pc.b + 1;
+      const int qb = std::max(w.pieces[q].b, b), qe = std::min(w.pieces[q].e, e);
+      const int n = qe - qb + 1;
       if (n < 2) continue;
-      const double r = line_of(pc.b, pc.e, nullptr, nullptr);
+      const double r = line_of(qb, qe, nullptr, nullptr);
       line_s2 += r * r * n;
       line_n += n;
     }
@@ -346,14 +351,42 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
     // ... and must not loop between its points: its length against the path of the run.
     const double path = run_path_length(b, e);
     if (curve.length() > P.curve_max_length_ratio * path + 2.0 * sig) return false;
-    Feature f;
+    f = Feature{};
     f.kind = FeatureKind::kCurve;
     f.curve = curve;
     f.first_point = first;
     f.last_point = last;
     f.point_count = count;
     f.residual_rms_m = rms;
-    push_feature(f);
+    return true;
+  };
+
+  // ---- a run of pieces as curves: one, or (when it would need more control points than a
+  // curve holds) halves, split again up to kMaxCurveParts parts. All or nothing.
+  auto emit_curve = [&](int piece_first, int piece_last) {
+    constexpr int kMaxCurveParts = 8;
+    std::array<std::array<int, 2>, kMaxCurveParts> todo;
+    std::array<Feature, kMaxCurveParts>& done = w.curve_parts;
+    int n_todo = 0, n_done = 0;
+    todo[n_todo++] = {w.pieces[piece_first].b, w.pieces[piece_last].e};
+    while (n_todo > 0) {
+      const auto [b, e] = todo[--n_todo];
+      bool split = false;
+      Feature f;
+      const bool ok = fit_curve_range(b, e, piece_first, piece_last, f, split);
+      const int mid = b + (e - b) / 2;
+      const bool can_split = split && n_done + n_todo + 2 <= kMaxCurveParts &&
+                             mid - b + 1 >= 4 * P.curve_min_points_per_control &&
+                             e - mid >= 4 * P.curve_min_points_per_control;
+      if (can_split) {
+        todo[n_todo++] = {mid + 1, e};  // the later half pops second: parts stay in beam order
+        todo[n_todo++] = {b, mid};
+        continue;
+      }
+      if (!ok) return false;
+      done[n_done++] = f;
+    }
+    for (int i = 0; i < n_done; ++i) push_feature(done[i]);
     return true;
   };
 

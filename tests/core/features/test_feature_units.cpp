@@ -1,6 +1,8 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
 #include <memory>
 #include <numbers>
 #include <random>
@@ -279,4 +281,37 @@ TEST_CASE("feature records are consistent", "[features]") {
   auto on_circle = rig.features_on(2);
   REQUIRE(on_circle.size() == 1);
   CHECK(rig.fs->items[on_circle[0]].kind == FeatureKind::kCurve);
+}
+
+TEST_CASE("a curve that needs more control points than it may have is split into curves", "[features][split]") {
+  // With few fit points a curve may hold only 4 control points (curve_fit_max_points 20 / 5
+  // points per control point): a pillar of 1.5 m radius seen over ~150 deg needs more.
+  Scene s;
+  s.ellipses.push_back({{0.0, 3.2}, 1.5, 1.5, 0.0});
+  FeatureParams p;
+  p.curve_fit_max_points = 20;
+  Rig rig(p);
+  std::mt19937 rng(8);
+  rig.cast(s, Pose2{0, 0, kPi / 2}, 0.001, rng);
+  REQUIRE(rig.fx->extract(*rig.scan, *rig.fs) == ExtractStatus::kOk);
+  int curves = 0, beams = 0, on_it = 0;
+  for (int b = 0; b < 682; ++b) on_it += rig.hit[b] == 0 && rig.scan->code[b] == kBeamValid;
+  std::array<Vec2, 2048> smp;
+  double worst = 0.0;
+  int prev_last = -1;
+  for (const Feature& F : rig.fs->features()) {
+    if (F.kind != FeatureKind::kCurve) continue;
+    ++curves;
+    CHECK(F.first_beam > prev_last);  // the parts in beam order, not overlapping
+    prev_last = F.last_beam;
+    CHECK(F.curve.control_count() <= 4);
+    beams += F.last_beam - F.first_beam + 1;
+    const int n = F.curve.sample_equal_arclength(0.01, smp);
+    for (int k = 0; k < n; ++k) worst = std::max(worst, s.distance(Pose2{0, 0, kPi / 2}.transform(smp[k])));
+  }
+  INFO("curves " << curves << ", beams in curves " << beams << " of " << on_it << ", worst sample " << worst);
+  CHECK(curves >= 2);
+  CHECK(beams >= 0.9 * on_it);
+  // Each part fits to its target, 1.2 sigma of the noise model (sigma 2 cm at 2 m).
+  CHECK(worst < 0.03);
 }
