@@ -105,6 +105,9 @@ void Localizer::reset(const Pose2& T_map_base_initial) {
   map_.clear();
   T_map_base_ = T_map_base_initial;
   P_.setZero();
+  rot_scale_ = 1.0;
+  rot_per_m_ = 0.0;
+  cal_aa_ = cal_am_ = cal_mm_ = cal_ay_ = cal_my_ = 0.0;
   initialized_ = false;
   consecutive_fallbacks_ = 0;
   quality_ = 1.0;
@@ -183,7 +186,9 @@ LocalizationResult Localizer::process_features(const FeatureSet& features, const
 }
 
 void Localizer::predict(const Pose2& T_odom_base, Pose2& T_pred, Eigen::Matrix3d& P_pred) const {
-  const Pose2 d = between(T_odom_last_, T_odom_base);
+  Pose2 d = between(T_odom_last_, T_odom_base);
+  // Systematic odometry error learnt while localized (rotation scale, heading drift per metre).
+  d.th_rad = d.th_rad * rot_scale_ + rot_per_m_ * std::hypot(d.x_m, d.y_m);
   T_pred = T_map_base_ * d;
   const double c = std::cos(T_map_base_.th_rad), s = std::sin(T_map_base_.th_rad);
   Eigen::Matrix3d J = Eigen::Matrix3d::Identity();
@@ -518,6 +523,7 @@ LocalizationResult Localizer::run(const FeatureSet& fs, const Pose2& T_odom_base
   Pose2 T_pred;
   Eigen::Matrix3d P_pred;
   predict(T_odom_base, T_pred, P_pred);
+  T_odom_prev_ = T_odom_last_;
   T_odom_last_ = T_odom_base;
 
   prepare_observations(fs, T_pred, true);
@@ -557,6 +563,27 @@ LocalizationResult Localizer::run(const FeatureSet& fs, const Pose2& T_odom_base
   r.residual_rms_m = rms;
   r.degenerate_dims = degenerate;
   if (accepted) {
+    // Learn the odometry's systematic rotation error from well-constrained scans.
+    if (params_.calibrate_odometry && degenerate == 0) {
+      const Pose2 d_odo = between(T_odom_prev_, T_odom_base);
+      const Pose2 d_est = between(T_map_base_, T_est);
+      const double a = d_odo.th_rad, m = std::hypot(d_odo.x_m, d_odo.y_m);
+      const double k = params_.calibration_forgetting;
+      // Least squares of d_est.th = s * a + b * m, with exponential forgetting.
+      cal_aa_ = k * cal_aa_ + a * a;
+      cal_am_ = k * cal_am_ + a * m;
+      cal_mm_ = k * cal_mm_ + m * m;
+      cal_ay_ = k * cal_ay_ + a * d_est.th_rad;
+      cal_my_ = k * cal_my_ + m * d_est.th_rad;
+      const double reg = params_.calibration_regularization;  // pulls toward s = 1, b = 0
+      const double A11 = cal_aa_ + reg, A12 = cal_am_, A22 = cal_mm_ + reg;
+      const double b1 = cal_ay_ + reg, b2 = cal_my_;
+      const double det = A11 * A22 - A12 * A12;
+      if (det > 0.0) {
+        rot_scale_ = std::clamp((b1 * A22 - A12 * b2) / det, 0.9, 1.1);
+        rot_per_m_ = std::clamp((A11 * b2 - A12 * b1) / det, -0.05, 0.05);
+      }
+    }
     T_map_base_ = T_est;
     // Covariance: the inverse of the information of the last solve (scan + prediction).
     const double L = params_.rotation_scale_m;

@@ -73,6 +73,12 @@ struct LocalizerParams {
   double noise_trans_floor_m = 0.002;  // per scan, even standing still
   double noise_rot_floor_rad = 0.01;
 
+  // Online odometry calibration: the rotation scale and heading drift per metre, learnt by least
+  // squares from well-constrained scans and applied to the prediction.
+  bool calibrate_odometry = false;  // experimental: not yet validated on the tours
+  double calibration_forgetting = 0.998;   // per scan
+  double calibration_regularization = 0.05;  // rad^2 / m^2 of prior toward no correction
+
   // Quality.
   double quality_sigma_m = 0.03;     // residual RMS at which quality halves
   double fallback_quality_decay = 0.7;  // each consecutive prediction-only scan multiplies by this
@@ -151,6 +157,9 @@ class Localizer {
   const LocalizationResult& last_result() const { return last_; }
   Pose2 pose() const { return T_map_base_; }
   std::uint64_t scans() const { return scan_count_; }
+  /// The learnt odometry correction: rotation scale and heading drift (rad per metre).
+  double odometry_rotation_scale() const { return rot_scale_; }
+  double odometry_rotation_per_m() const { return rot_per_m_; }
   /// The map slot an observed feature (index into last_features() or the FeatureSet given) was
   /// associated with in the last scan (its primary association), or -1.
   int associated_slot(int feature_index) const;
@@ -185,6 +194,9 @@ class Localizer {
   Pose2 T_map_base_{};
   Pose2 T_odom_last_{};
   Pose2 T_seed_last_round_{};
+  Pose2 T_odom_prev_{};
+  double rot_scale_ = 1.0, rot_per_m_ = 0.0;
+  double cal_aa_ = 0.0, cal_am_ = 0.0, cal_mm_ = 0.0, cal_ay_ = 0.0, cal_my_ = 0.0;
   Pose2 prior_T_{};
   Eigen::Matrix3d prior_info_s_ = Eigen::Matrix3d::Zero();  // scaled variables (x, y, L th)
   Eigen::Matrix3d info_s_ = Eigen::Matrix3d::Identity();
