@@ -137,6 +137,11 @@ int main(int argc, char** argv) {
     try {
       const SplamConfig cfg = load_config(config_file);
       opt.carmen = cfg.carmen;
+      // One parameter set for every log: the config's. The laser mounting comes from the log
+      // (offset of [carmen] / PARAM / file name), not from [localization] (the URG on the P3DX).
+      opt.features = cfg.features;
+      opt.localizer = cfg.localization;
+      opt.map = cfg.map;
       opt.config_source = config_file.string();
     } catch (const ConfigError& e) {
       std::fprintf(stderr, "splam-offline: %s\n", e.what());
