@@ -7,6 +7,7 @@
 #include <numbers>
 #include <sstream>
 #include <string>
+#include <unistd.h>
 
 #include "firmware_host/svg/svg_writer.hpp"
 #include "tests/support/shared_data.hpp"
@@ -83,7 +84,7 @@ TEST_CASE("splam-world-demo draws world.svg for every shipped world", "[host]") 
   if (!std::filesystem::exists(exe)) splam::test::skip_test("splam-world-demo is not built");
   for (const char* world : {"corridors", "rotunda", "office"}) {
     INFO(world);
-    const auto out = std::filesystem::temp_directory_path() / (std::string("splam_test_world_demo_") + world);
+    const auto out = std::filesystem::temp_directory_path() / (std::string("splam_test_world_demo_") + world + "_" + std::to_string(::getpid()));
     std::filesystem::remove_all(out);
     const std::string cmd = exe.string() + " --out " + out.string() + " --scan-spacing-m 2 --world " +
                             (splam::test::source_dir() / "config/worlds" / (std::string(world) + ".json")).string() +
