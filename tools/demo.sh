@@ -1,12 +1,21 @@
 #!/usr/bin/env bash
 # `make demo`: runs the most complete end-to-end piece the project has today and says what it ran.
+# Today (no daemon yet): the simulated P3DX + URG-04LX driven in lockstep around the default world's
+# out-and-back tour, localizing and mapping with the B-spline core at every scan, writing the run
+# outputs of shared/specs/run-outputs.md; and the world drawn with ray-cast scans.
 set -euo pipefail
 build=${1:-build}
 out=${SPLAM_DEMO_OUT:-$build/demo}
 mkdir -p "$out"
-if [ -x "$build/bin/splam-world-demo" ]; then
-  echo "demo: loading config/worlds/corridors.json, ray-casting URG-04LX scans along a path, drawing $out/world.svg"
-  "$build/bin/splam-world-demo" --out "$out"
-else
-  echo "demo: nothing to run yet"
-fi
+bin="$build/bin"
+
+echo "demo 1/2: splam-world-demo: loading config/worlds/corridors.json, ray-casting URG-04LX scans along its tour -> $out/world/world.svg"
+"$bin/splam-world-demo" --out "$out/world"
+
+echo
+echo "demo 2/2: sim-tour: simulated P3DX (odometry error of a real robot) and URG-04LX (1% range noise) on the"
+echo "  corridors out-and-back tour; features, association, pose correction and map update at every scan"
+echo "  -> $out/sim-corridors/ (summary.json, trajectory.csv, map.json, map.svg, map.pgm/yaml, events.log)"
+"$bin/sim-tour" --tour corridors-tour --out "$out/sim-corridors"
+echo
+echo "demo: done. Open $out/sim-corridors/map.svg (map splines, estimated, odometry and true paths)."
