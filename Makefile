@@ -14,7 +14,7 @@ else ifeq ($(TSAN),1)
   CMAKE_FLAGS += -DCMAKE_BUILD_TYPE=RelWithDebInfo -DSPLAM_SANITIZE=thread
   TEST_ENV := TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1
   # ThreadSanitizer runs the tests of the code that owns threads and shares memory.
-  CTEST_FLAGS += -L '^(rt|drivers|hil)$$'
+  CTEST_FLAGS += -L '^(rt|drivers|hil_mocks)$$'
   # ThreadSanitizer needs its fixed memory layout; kernels with more ASLR entropy
   # (vm.mmap_rnd_bits > 28) break it ("unexpected memory mapping"), so run without ASLR where allowed.
   TEST_WRAP := $(shell setarch $$(uname -m) -R true 2>/dev/null && echo setarch $$(uname -m) -R)

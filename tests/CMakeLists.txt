@@ -1,6 +1,6 @@
 # tests/ mirrors the source tree: every folder holding *.cpp (tests/core/spline, tests/rt, ...)
 # becomes one Catch2 executable, test_<path> (test_core_spline, test_rt), whose TEST_CASEs are
-# registered one by one with ctest and labelled with the top folder (core, rt, drivers, hil, host).
+# registered one by one with ctest and labelled with the top folder (core, rt, drivers, hil_mocks, firmware_host).
 # A test that needs ../shared/data and finds it absent exits with 77, which ctest shows as skipped.
 include(${Catch2_DIR}/Catch.cmake OPTIONAL RESULT_VARIABLE catch_cmake)
 if(NOT catch_cmake)

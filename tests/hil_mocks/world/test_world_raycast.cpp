@@ -9,7 +9,7 @@
 
 #include "hil_mocks/world/world.hpp"
 #include "rt/alloc_counter.hpp"
-#include "tests/hil/world/world_test_util.hpp"
+#include "tests/hil_mocks/world/world_test_util.hpp"
 
 using splam::core::Vec2;
 using splam::hil::World;

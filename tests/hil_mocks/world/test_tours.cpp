@@ -6,7 +6,7 @@
 
 #include "hil_mocks/world/free_space.hpp"
 #include "hil_mocks/world/tour.hpp"
-#include "tests/hil/world/world_test_util.hpp"
+#include "tests/hil_mocks/world/world_test_util.hpp"
 
 using splam::hil::FreeSpace;
 using splam::hil::Tour;

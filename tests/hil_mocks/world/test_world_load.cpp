@@ -7,7 +7,7 @@
 
 #include "hil_mocks/world/free_space.hpp"
 #include "hil_mocks/world/world.hpp"
-#include "tests/hil/world/world_test_util.hpp"
+#include "tests/hil_mocks/world/world_test_util.hpp"
 
 using Catch::Matchers::Contains;
 using splam::hil::World;
