@@ -509,6 +509,40 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
       w.pieces[merged++] = w.pieces[i];
     }
     npieces = merged;
+    // ... and a piece too small to be a feature (a beam at a corner or between two splits,
+    // common with 1 deg beams) joins the neighbour whose union's line fits best, when it fits
+    // within small_piece_max_rms_sigmas * sigma and the feature cap. Not in the paper, whose
+    // dense scans rarely leave such pieces; off (0) by default.
+    if (P.small_piece_max_rms_sigmas > 0.0) {
+      bool changed = true;
+      while (changed && npieces > 1) {
+        changed = false;
+        for (int i = 0; i < npieces; ++i) {
+          const Piece& cur = w.pieces[i];
+          if (cur.e - cur.b + 1 >= P.min_points) continue;
+          double best = 1e300;
+          int with = -1;
+          for (int q : {i - 1, i + 1}) {
+            if (q < 0 || q >= npieces) continue;
+            const int b = std::min(cur.b, w.pieces[q].b), e = std::max(cur.e, w.pieces[q].e);
+            const double rms = line_of(b, e, nullptr, nullptr);
+            const double sig = mean_sigma(b, e);
+            if (rms <= std::min(max_rms(sig), P.small_piece_max_rms_sigmas * sig) && rms < best) {
+              best = rms;
+              with = q;
+            }
+          }
+          if (with < 0) continue;
+          Piece& tgt = w.pieces[with];
+          tgt.b = std::min(tgt.b, cur.b);
+          tgt.e = std::max(tgt.e, cur.e);
+          for (int q = i; q + 1 < npieces; ++q) w.pieces[q] = w.pieces[q + 1];
+          --npieces;
+          changed = true;
+          break;
+        }
+      }
+    }
     for (int i = 0; i < npieces; ++i) {
       Piece& pc = w.pieces[i];
       pc.is_long = (pts[pc.e] - pts[pc.b]).norm() >= P.curve_min_segment_m;

@@ -34,6 +34,10 @@ struct FeatureParams {
   /// merge_threshold_m + merge_noise_sigmas * sigma(mean range).
   double merge_threshold_m = 0.005;
   double merge_noise_sigmas = 1.3;
+  /// A piece with fewer than min_points points (a corner beam, a beam between two splits) joins
+  /// the adjacent piece whose union's line fits best, when that fits within RMS
+  /// small_piece_max_rms_sigmas * sigma (mean range) and the feature cap; 0 disables.
+  double small_piece_max_rms_sigmas = 0.0;
 
   // --- lines and curves
   /// D_min: pieces shorter than this (chord length) are curve candidates; a run of at least

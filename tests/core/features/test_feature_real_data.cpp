@@ -74,7 +74,15 @@ FeatureParams sick_params() {
   FeatureParams p = real_params();
   p.range_noise_fraction = 0.002;
   p.range_noise_min_m = 0.015;
-  p.min_points = 4;  // 1 deg beams: small objects give few points
+  // 1 deg beams: small objects give few points. 3 beams span 3 deg, still more than the
+  // default 6 URG-04LX beams (2.1 deg); with 4, a quarter of the valid beams of the crowded
+  // halls (acapulco, edmonton: legs, chairs, posts) lie in clusters or pieces too small.
+  p.min_points = 3;
+  // Beams between two splits or at a corner join a neighbouring piece that still fits.
+  p.small_piece_max_rms_sigmas = 3.0;
+  // A finer split (0.01 m + 3 sigma instead of 0.03 m + 3 sigma) keeps the pieces of cluttered
+  // halls within the 3 cm cap instead of dropping them whole.
+  p.split_threshold_m = 0.01;
   return p;
 }
 
@@ -127,11 +135,9 @@ TEST_CASE("CARMEN logs of curved buildings: acapulco, edmonton, fhw", "[features
     Judged j;
     run_file(log, 20, 20, 15, j, sick_params());
     INFO(log);
-    // KNOWN GAP: acapulco and edmonton (crowded halls, 1 deg beams, 5 cm range steps) reach only
-    // about 70% coverage; their coverage is printed, not checked, until the extractor does better.
-    const bool cluttered = std::string(log).find("fhw") == std::string::npos;
-    check(j, !cluttered);
-    if (cluttered) WARN(log << " coverage " << double(j.covered) / j.valid << " (goal 0.80, not checked)");
+    WARN(log << " coverage " << double(j.covered) / j.valid);
+    check(j);
+    REQUIRE(double(j.covered) / j.valid >= 0.80);
   }
 }
 
