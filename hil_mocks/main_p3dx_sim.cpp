@@ -21,15 +21,13 @@
 #include <thread>
 
 #include "firmware_host/common/paths.hpp"
+#include "hil_mocks/common/sim_process.hpp"
 #include "hil_mocks/p3dx/p3dx_emulator.hpp"
 #include "hil_mocks/p3dx/p3dx_pty_server.hpp"
 #include "hil_mocks/world/world.hpp"
 #include "rt/clock.hpp"
 
 namespace {
-
-volatile std::sig_atomic_t g_stop = 0;
-void on_signal(int) { g_stop = 1; }
 
 int usage(const char* why) {
   std::fprintf(stderr, "p3dx-sim: %s\nusage: p3dx-sim [--world FILE] [--subclass p3dx|p3dx-sh] [--link PATH] [--baud N] [--tcp PORT]\n", why);
@@ -86,20 +84,10 @@ int main(int argc, char** argv) {
   params.host_baud = baud;
   if (world_path.empty()) world_path = host::config_path("worlds/corridors.json").string();
 
-  std::optional<hil::World> world;
-  try {
-    world.emplace(hil::World::load_file(world_path));
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "p3dx-sim: %s\n", e.what());
-    return 1;
-  }
+  std::optional<hil::World> world = hil::load_world_or_report("p3dx-sim", world_path);
+  if (!world) return 1;
 
-  struct sigaction sa {};
-  sa.sa_handler = on_signal;
-  sigemptyset(&sa.sa_mask);
-  sigaction(SIGTERM, &sa, nullptr);
-  sigaction(SIGINT, &sa, nullptr);
-  std::signal(SIGPIPE, SIG_IGN);
+  const volatile std::sig_atomic_t& g_stop = hil::install_stop_signals();
 
   hil::p3dx::P3dxEmulator emu(*world, params);
   hil::p3dx::P3dxPtyServer server(emu);

@@ -13,6 +13,7 @@
 #include <string>
 
 #include "firmware_host/common/paths.hpp"
+#include "hil_mocks/common/sim_process.hpp"
 #include "hil_mocks/p3dx/p3dx_emulator.hpp"
 #include "hil_mocks/p3dx/p3dx_pty_server.hpp"
 #include "hil_mocks/urg04lx/pose_history.hpp"
@@ -21,9 +22,6 @@
 #include "rt/clock.hpp"
 
 namespace {
-
-volatile std::sig_atomic_t g_stop = 0;
-void on_signal(int) { g_stop = 1; }
 
 int usage(const char* why) {
   std::fprintf(stderr,
@@ -82,19 +80,9 @@ int main(int argc, char** argv) {
     return usage(("unknown subclass '" + subclass + "' (p3dx or p3dx-sh)").c_str());
   params.host_baud = baud;
   if (world_path.empty()) world_path = host::config_path("worlds/corridors.json").string();
-  std::optional<hil::World> world;
-  try {
-    world.emplace(hil::World::load_file(world_path));
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "robot-sim: %s\n", e.what());
-    return 1;
-  }
-  struct sigaction sa {};
-  sa.sa_handler = on_signal;
-  sigemptyset(&sa.sa_mask);
-  sigaction(SIGTERM, &sa, nullptr);
-  sigaction(SIGINT, &sa, nullptr);
-  std::signal(SIGPIPE, SIG_IGN);
+  std::optional<hil::World> world = hil::load_world_or_report("robot-sim", world_path);
+  if (!world) return 1;
+  const volatile std::sig_atomic_t& g_stop = hil::install_stop_signals();
 
   rt::MonotonicClock clock;
   hil::p3dx::P3dxEmulator robot(*world, params);
