@@ -190,6 +190,22 @@ double BSpline2::length_between(double u0, double u1) const {
 
 double BSpline2::length() const { return length_between(u_min(), u_max()); }
 
+double BSpline2::solve_length_in_span(int s, double target_m, double u_guess) const {
+  double a = knots_[s], b = knots_[s + 1];
+  double u = u_guess;
+  for (int it = 0; it < kNewtonMaxIterations; ++it) {
+    const double f = length_between(knots_[s], u) - target_m;
+    if (std::abs(f) < 1e-10) break;
+    if (f > 0.0) b = u; else a = u;
+    const double speed = derivative_in_span(s, u, 1).norm();
+    double next = speed > 0.0 ? u - f / speed : 0.5 * (a + b);
+    if (!(next > a && next < b)) next = 0.5 * (a + b);
+    u = next;
+    if (b - a < 1e-14) break;
+  }
+  return u;
+}
+
 double BSpline2::param_at_length(double s_m) const {
   if (n_ == 0) return 0.0;
   if (s_m <= 0.0) return u_min();
@@ -200,19 +216,8 @@ double BSpline2::param_at_length(double s_m) const {
     if (acc + len >= s_m || s == n_ - 1) {
       const double target = s_m - acc;
       if (target >= len) return knots_[s + 1];
-      double a = knots_[s], b = knots_[s + 1];
-      double u = a + (b - a) * (len > 0.0 ? target / len : 0.0);
-      for (int it = 0; it < kNewtonMaxIterations; ++it) {
-        const double f = length_between(knots_[s], u) - target;
-        if (std::abs(f) < 1e-10) break;
-        if (f > 0.0) b = u; else a = u;
-        const double speed = derivative_in_span(s, u, 1).norm();
-        double next = speed > 0.0 ? u - f / speed : 0.5 * (a + b);
-        if (!(next > a && next < b)) next = 0.5 * (a + b);
-        u = next;
-        if (b - a < 1e-14) break;
-      }
-      return u;
+      const double a = knots_[s], b = knots_[s + 1];
+      return solve_length_in_span(s, target, a + (b - a) * (len > 0.0 ? target / len : 0.0));
     }
     acc += len;
   }
@@ -444,18 +449,7 @@ int BSpline2::sample_equal_arclength(double step_m, std::span<Vec2> out) const {
     }
     while (s < n_ - 1 && acc + span_len[s] < target) acc += span_len[s++];
     const double rem = target - acc;
-    double a = knots_[s], b = knots_[s + 1];
-    double u = std::clamp(u_prev, a, b);
-    for (int it = 0; it < kNewtonMaxIterations; ++it) {
-      const double f = length_between(knots_[s], u) - rem;
-      if (std::abs(f) < 1e-10) break;
-      if (f > 0.0) b = u; else a = u;
-      const double speed = derivative_in_span(s, u, 1).norm();
-      double next = speed > 0.0 ? u - f / speed : 0.5 * (a + b);
-      if (!(next > a && next < b)) next = 0.5 * (a + b);
-      u = next;
-      if (b - a < 1e-14) break;
-    }
+    const double u = solve_length_in_span(s, rem, std::clamp(u_prev, knots_[s], knots_[s + 1]));
     u_prev = u;
     out[count++] = eval(u);
   }
