@@ -130,9 +130,10 @@ int main(int argc, char** argv) {
   }
   opt.progress = progress && ::isatty(STDERR_FILENO);
 
-  // Config: the given file, else the default splamd.toml where installed; flags override it.
+  // Config: the given file, else the default carmen.toml (the logs' SICK lasers, not the robot's
+  // URG-04LX of splamd.toml) where installed; flags override it.
   const std::filesystem::path config_file =
-      opt.config_source.empty() ? config_path("splamd.toml") : std::filesystem::path(opt.config_source);
+      opt.config_source.empty() ? config_path("carmen.toml") : std::filesystem::path(opt.config_source);
   if (!opt.config_source.empty() || std::filesystem::exists(config_file)) {
     try {
       const SplamConfig cfg = load_config(config_file);
