@@ -11,6 +11,7 @@
 #include <memory>
 
 #include "firmware_host/io/map_export.hpp"
+#include "firmware_host/io/odometry_repair.hpp"
 #include "rt/alloc_counter.hpp"
 
 namespace splam::host::eval {
@@ -97,7 +98,12 @@ bool run_offline(const OfflineOptions& opt, OfflineResult& res) {
   const auto loop0 = std::chrono::steady_clock::now();
   const double cpu0 = thread_cpu_s();
 
+  io::OdometryRepair repair;
   while (reader.next(*rec)) {
+    if (rec->kind == io::CarmenKind::kOdom && opt.repair_odometry && !res.known_poses) {
+      repair.on_odom(rec->odom, rec->tv_mps);
+      continue;
+    }
     if (rec->kind != io::CarmenKind::kFlaser && rec->kind != io::CarmenKind::kRobotLaser) continue;
     const double t = rec->ipc_timestamp.s;
     if (!loc) {
@@ -117,13 +123,15 @@ bool run_offline(const OfflineOptions& opt, OfflineResult& res) {
         note(t, "GMapping-corrected log (no raw odometry): mapping from the given poses, no localization");
     }
     // FLASER: odometry in the second triple; ROBOTLASER1: robot pose in the second triple.
+    // The localizer gets the repaired odometry (odometry_repair.hpp); trajectory.csv keeps the log's.
     const Pose2 odo = rec->odom;
+    const Pose2 odo_used = opt.repair_odometry ? repair.at(rec->odom) : rec->odom;
     const std::uint64_t a0 = rt::total_allocations();
     const auto t0 = std::chrono::steady_clock::now();
     // Given poses: FLASER's first triple (CARMEN's corrected-pose slot); ROBOTLASER1's robot pose.
     const Pose2 given = rec->kind == io::CarmenKind::kFlaser ? rec->pose : rec->odom;
     const core::LocalizationResult r =
-        res.known_poses ? loc->process_known_pose(rec->scan, given) : loc->process(rec->scan, odo);
+        res.known_poses ? loc->process_known_pose(rec->scan, given) : loc->process(rec->scan, odo_used);
     const auto t1 = std::chrono::steady_clock::now();
     allocations += rt::total_allocations() - a0;
     latency_us.push_back(std::chrono::duration<double, std::micro>(t1 - t0).count());
@@ -200,6 +208,16 @@ bool run_offline(const OfflineOptions& opt, OfflineResult& res) {
       opt.carmen.angles == io::BeamAngleConvention::kCarmenStep ? "carmen_step" : "even_spread";
   s.extra["no_return_threshold_m"] = opt.carmen.no_return_threshold_m;
   s.extra["prediction_only_scans"] = res.prediction_only;
+  s.extra["odometry_steps_reversed"] = repair.reversed_steps();
+  res.odometry_steps_reversed = repair.reversed_steps();
+  if (repair.reversed_steps() > 0) {
+    char buf[200];
+    std::snprintf(buf, sizeof buf,
+                  "odometry repaired: %llu of %llu ODOM steps advanced while tv < 0 (reversing); their translation was reversed",
+                  static_cast<unsigned long long>(repair.reversed_steps()),
+                  static_cast<unsigned long long>(repair.odom_steps()));
+    note(last_t, buf);
+  }
   s.extra["malformed_lines"] = res.issues;
   s.extra["map_refused"] = loc->map().refused();
   s.extra["realtime_factor"] = res.realtime_factor;

@@ -30,6 +30,7 @@ struct OfflineOptions {
   bool progress = false;            // a progress line on stderr
   std::uint64_t max_scans = 0;      // 0: all
   std::string config_source;        // for summary.json
+  bool repair_odometry = true;      // reverse ODOM steps that advance while tv < 0 (odometry_repair.hpp)
 };
 
 struct OfflineResult {
@@ -40,6 +41,7 @@ struct OfflineResult {
   std::string laser_offset_source;
   std::uint64_t issues = 0;         // malformed lines
   std::uint64_t prediction_only = 0;  // scans that kept the prediction
+  std::uint64_t odometry_steps_reversed = 0;  // OdometryRepair
   double realtime_factor = 0.0;     // duration_s / wall time of the processing loop
   double realtime_factor_cpu = 0.0; // duration_s / CPU time of the loop (what a loaded machine
                                     // does not change)
