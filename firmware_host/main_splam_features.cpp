@@ -1,8 +1,11 @@
 // splam-features: runs the feature extractor on one scan from a file and shows what it found.
-//   splam-features --scan FILE [--index N] [--svg OUT] [--json OUT]
+//   splam-features --scan FILE [--index N] [--svg OUT] [--json OUT] [--config FILE]
 // FILE is told by its content, gzip or not: a raw SCIP 2.0 reply (as the URG-04LX sent it) or a
 // CARMEN log (--index N picks the N-th laser line, from 0). --svg draws the points and features;
 // --json writes the features in the feature format of map.json (splam-map/1) in the sensor frame.
+// The extractor's settings are the [features] of config/splamd.toml for a SCIP reply (the robot's
+// URG-04LX) and of config/carmen.toml for a CARMEN log (the logs' SICK lasers; its [carmen] reads
+// the log), as splam-offline uses them; --config FILE takes them from FILE instead.
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -14,6 +17,8 @@
 #include <nlohmann/json.hpp>
 
 #include "core/features/feature_extractor.hpp"
+#include "firmware_host/common/paths.hpp"
+#include "firmware_host/config/config.hpp"
 #include "firmware_host/features/scan_source.hpp"
 #include "firmware_host/svg/svg_writer.hpp"
 
@@ -33,7 +38,7 @@ const char* end_name(splam::core::EndKind k) {
 
 int usage(const char* why) {
   if (why) std::fprintf(stderr, "splam-features: %s\n", why);
-  std::fprintf(stderr, "usage: splam-features --scan FILE [--index N] [--svg OUT] [--json OUT]\n");
+  std::fprintf(stderr, "usage: splam-features --scan FILE [--index N] [--svg OUT] [--json OUT] [--config FILE]\n");
   return 2;
 }
 
@@ -46,7 +51,7 @@ std::vector<Vec2> samples_of(const splam::core::BSpline2& c, double step_m) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::string scan_path, svg_path, json_path;
+  std::string scan_path, svg_path, json_path, config_arg;
   int index = 0;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -65,19 +70,45 @@ int main(int argc, char** argv) {
       if (!end || *end != '\0' || index < 0) return usage("--index wants a whole number >= 0");
     } else if (a == "--svg") svg_path = value("--svg");
     else if (a == "--json") json_path = value("--json");
+    else if (a == "--config") config_arg = value("--config");
     else if (a == "-h" || a == "--help") return usage(nullptr), 0;
     else return usage(("unknown argument " + a).c_str());
   }
   if (scan_path.empty()) return usage("--scan FILE is required");
 
-  auto scan = std::make_unique<splam::core::LaserScan>();
-  splam::host::features::ScanFileInfo info;
+  namespace sf = splam::host::features;
   std::string error;
-  if (!splam::host::features::load_scan_file(scan_path, index, *scan, info, error)) {
+  sf::ScanFileKind kind = sf::ScanFileKind::kScip;
+  if (!sf::scan_file_kind(scan_path, kind, error)) {
     std::fprintf(stderr, "splam-features: %s\n", error.c_str());
     return 1;
   }
-  splam::core::FeatureExtractor fx;
+  // The config for the laser the file comes from, found as the other executables find theirs.
+  const std::filesystem::path config_file =
+      !config_arg.empty()                 ? std::filesystem::path(config_arg)
+      : kind == sf::ScanFileKind::kCarmen ? splam::host::config_path("carmen.toml")
+                                          : splam::host::config_path("splamd.toml");
+  splam::host::SplamConfig cfg;
+  std::string config_used = "built-in defaults";
+  if (!config_arg.empty() || std::filesystem::exists(config_file)) {
+    try {
+      cfg = splam::host::load_config(config_file);
+      config_used = config_file.string();
+    } catch (const splam::host::ConfigError& e) {
+      std::fprintf(stderr, "splam-features: %s\n", e.what());
+      return 2;
+    }
+  } else {
+    std::fprintf(stderr, "splam-features: %s not found: built-in defaults apply\n", config_file.string().c_str());
+  }
+
+  auto scan = std::make_unique<splam::core::LaserScan>();
+  sf::ScanFileInfo info;
+  if (!sf::load_scan_file(scan_path, index, *scan, info, error, cfg.carmen)) {
+    std::fprintf(stderr, "splam-features: %s\n", error.c_str());
+    return 1;
+  }
+  splam::core::FeatureExtractor fx(cfg.features);
   auto fs = std::make_unique<splam::core::FeatureSet>();
   const auto t0 = std::chrono::steady_clock::now();
   const auto status = fx.extract(*scan, *fs);
@@ -98,8 +129,8 @@ int main(int argc, char** argv) {
       covered += in[b];
     }
   }
-  std::printf("%s: scan %d (%s, %s)\n", scan_path.c_str(), index,
-              info.kind == splam::host::features::ScanFileKind::kScip ? "SCIP" : "CARMEN", info.geometry.c_str());
+  std::printf("%s: scan %d (%s, %s)\nconfig: %s\n", scan_path.c_str(), index,
+              info.kind == sf::ScanFileKind::kScip ? "SCIP" : "CARMEN", info.geometry.c_str(), config_used.c_str());
   std::printf("%u beams, %d points, %d features in %.1f us; %d of %d valid beams (<= 8 m) in a feature (%.1f%%)\n",
               scan->beam_count, fs->point_count, fs->count,
               std::chrono::duration<double, std::micro>(t1 - t0).count(), covered, valid,
@@ -131,7 +162,7 @@ int main(int argc, char** argv) {
                           {"end_kinds", {end_name(f.end_kind[0]), end_name(f.end_kind[1])}}});
     }
     const nlohmann::json doc = {{"format", "splam-map/1"}, {"frame", "sensor"}, {"source", scan_path},
-                                {"index", index}, {"features", features}};
+                                {"index", index}, {"config", config_used}, {"features", features}};
     std::ofstream out(json_path);
     out << doc.dump(1) << "\n";
     if (!out) {

@@ -125,34 +125,37 @@ bool looks_like_scip(const std::string& first) {
   return line.find(' ') == std::string_view::npos;
 }
 
+bool scan_file_kind(const std::filesystem::path& path, ScanFileKind& kind, std::string& error) {
+  gzFile f = gzopen(path.c_str(), "rb");
+  if (!f) {
+    error = path.string() + ": cannot open";
+    return false;
+  }
+  char buf[256];
+  const int n = gzread(f, buf, sizeof buf);
+  gzclose(f);
+  if (n <= 0) {
+    error = path.string() + ": empty or unreadable";
+    return false;
+  }
+  kind = looks_like_scip(std::string(buf, static_cast<std::size_t>(n))) ? ScanFileKind::kScip : ScanFileKind::kCarmen;
+  return true;
+}
+
 bool load_scan_file(const std::filesystem::path& path, int index, core::LaserScan& scan, ScanFileInfo& info,
-                    std::string& error) {
+                    std::string& error, const io::CarmenSettings& carmen) {
   if (index < 0) {
     error = "--index must be >= 0";
     return false;
   }
-  std::string head;
-  {
-    gzFile f = gzopen(path.c_str(), "rb");
-    if (!f) {
-      error = path.string() + ": cannot open";
-      return false;
-    }
-    char buf[256];
-    const int n = gzread(f, buf, sizeof buf);
-    gzclose(f);
-    if (n <= 0) {
-      error = path.string() + ": empty or unreadable";
-      return false;
-    }
-    head.assign(buf, static_cast<std::size_t>(n));
-  }
-  if (looks_like_scip(head)) {
+  ScanFileKind kind = ScanFileKind::kScip;
+  if (!scan_file_kind(path, kind, error)) return false;
+  if (kind == ScanFileKind::kScip) {
     std::string bytes;
     if (!read_all(path, bytes, error)) return false;
     return load_scip(path, bytes, index, scan, info, error);
   }
-  auto reader = std::make_unique<io::CarmenReader>();
+  auto reader = std::make_unique<io::CarmenReader>(carmen);
   if (!reader->open(path)) {
     error = path.string() + ": " + reader->error();
     return false;

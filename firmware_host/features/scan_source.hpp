@@ -7,6 +7,7 @@
 #include <string>
 
 #include "core/scan/laser_scan.hpp"
+#include "firmware_host/io/carmen_log.hpp"
 
 namespace splam::host::features {
 
@@ -18,10 +19,15 @@ struct ScanFileInfo {
   std::string geometry;   // how the beam angles were set (for the report)
 };
 
-/// Reads scan number `index` (from 0) of the file into scan. False, with a message naming the
+/// The kind of the file, told by its first (decompressed) bytes. False, with a message naming the
+/// file, when it cannot be read or is empty.
+bool scan_file_kind(const std::filesystem::path& path, ScanFileKind& kind, std::string& error);
+
+/// Reads scan number `index` (from 0) of the file into scan; a CARMEN log is read with `carmen`
+/// (beam angles, no-return threshold: the [carmen] section). False, with a message naming the
 /// file and what is wrong, when it cannot.
 bool load_scan_file(const std::filesystem::path& path, int index, core::LaserScan& scan, ScanFileInfo& info,
-                    std::string& error);
+                    std::string& error, const io::CarmenSettings& carmen = {});
 
 /// Tells a SCIP reply from a CARMEN log by the first line of the (decompressed) content.
 bool looks_like_scip(const std::string& first_bytes);

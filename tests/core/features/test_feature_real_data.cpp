@@ -1,21 +1,17 @@
 // The extractor on real scans: the URG-04LX capture and CARMEN logs (including the curved
-// buildings of gmapping-corrected/). Skipped where ../shared/data is absent.
+// buildings of gmapping-corrected/), with the shipped configs. Skipped where ../shared/data is
+// absent. The splam-features tool is tested in tests/firmware_host/features.
 #include <catch2/catch.hpp>
-
-#include <unistd.h>
 
 #include <algorithm>
 #include <cmath>
-#include <cstdlib>
 #include <filesystem>
-#include <fstream>
-#include <iterator>
-#include <nlohmann/json.hpp>
 #include <memory>
 #include <string>
 #include <vector>
 
 #include "core/features/feature_extractor.hpp"
+#include "firmware_host/config/config.hpp"
 #include "firmware_host/features/scan_source.hpp"
 #include "tests/support/shared_data.hpp"
 
@@ -24,15 +20,21 @@ using namespace splam::core;
 namespace {
 
 struct Judged {
-  int scans = 0, features = 0, bad_features = 0;
-  long valid = 0, covered = 0;
-  double worst_rms = 0.0;
+  int scans = 0, features = 0, bad_features = 0, misreported = 0, thin_features = 0;
+  long valid = 0, covered = 0, span_points = 0, kept_points = 0;
+  double worst_rms = 0.0, worst_span_rms = 0.0, worst_kept_share = 1.0;
   std::string worst;
+  // The same scans with the cap off: what the cap removes.
+  long covered_uncapped = 0;
+  int uncapped_over_3cm = 0;
+  double coverage() const { return double(covered) / std::max(1L, valid); }
+  double coverage_uncapped() const { return double(covered_uncapped) / std::max(1L, valid); }
 };
 
-// Every feature within 3 cm RMS of its own points (the point_count points between its first and
-// last that lie nearest to it: the ones its fit kept), and the share of valid beams (no error, no
-// no-return, <= 8 m) that belong to some feature.
+// Every feature within 3 cm RMS of its own points, recomputed here from the points and the curve
+// (the point_count points between its first and last that lie nearest to it: the ones its fit
+// kept), and the share of valid beams (no error, no no-return, <= 8 m) that belong to some
+// feature. Also, per feature, how many of the points of its span it kept and their RMS.
 void judge(const LaserScan& scan, const FeatureSet& fs, const std::string& what, Judged& j) {
   ++j.scans;
   std::vector<char> in(scan.beam_count, 0);
@@ -43,10 +45,19 @@ void judge(const LaserScan& scan, const FeatureSet& fs, const std::string& what,
       d2.push_back(std::pow(f.curve.closest_point(fs.points[k]).distance_m, 2));
     std::sort(d2.begin(), d2.end());
     const int n = std::min<int>(f.point_count, static_cast<int>(d2.size()));
-    double s2 = 0.0;
-    for (int k = 0; k < n; ++k) s2 += d2[k];
+    double s2 = 0.0, s2_all = 0.0;
+    for (int k = 0; k < static_cast<int>(d2.size()); ++k) (k < n ? s2 : s2_all) += d2[k];
+    s2_all += s2;
     const double rms = std::sqrt(s2 / std::max(1, n));
+    const double span_rms = std::sqrt(s2_all / std::max<std::size_t>(1, d2.size()));
+    const double kept_share = double(n) / std::max<std::size_t>(1, d2.size());
+    j.span_points += static_cast<long>(d2.size());
+    j.kept_points += n;
     if (rms > 0.03) ++j.bad_features;
+    if (std::abs(rms - f.residual_rms_m) > 0.001) ++j.misreported;
+    if (kept_share < 0.5) ++j.thin_features;
+    j.worst_span_rms = std::max(j.worst_span_rms, span_rms);
+    j.worst_kept_share = std::min(j.worst_kept_share, kept_share);
     if (rms > j.worst_rms) {
       j.worst_rms = rms;
       j.worst = what + " beams " + std::to_string(f.first_beam) + ".." + std::to_string(f.last_beam) +
@@ -61,35 +72,31 @@ void judge(const LaserScan& scan, const FeatureSet& fs, const std::string& what,
   }
 }
 
-// On real data a feature noisier than 3 cm RMS is dropped (feature_max_rms_m, not scaled with
-// the range noise); the check below recomputes every feature's RMS from its points itself.
-FeatureParams real_params() {
-  FeatureParams p;
-  p.feature_max_rms_sigmas = 0.0;
-  return p;
+// The features of the same scan with the RMS cap off: how many exceed 3 cm and what they cover.
+void judge_uncapped(const LaserScan& scan, const FeatureSet& fs, Judged& j) {
+  std::vector<char> in(scan.beam_count, 0);
+  for (const Feature& f : fs.features()) {
+    if (f.residual_rms_m > 0.03) ++j.uncapped_over_3cm;
+    for (int b = f.first_beam; b <= f.last_beam; ++b) in[b] = 1;
+  }
+  for (std::uint32_t b = 0; b < scan.beam_count; ++b)
+    if (scan.code[b] == kBeamValid && scan.range_m[b] <= 8.0f) j.covered_uncapped += in[b];
 }
-// The CARMEN logs come from SICK LMS lasers: about 1 cm of range noise at any range, not the
-// URG-04LX's 1% (the defaults), and some logs are quantized to 5 cm (1.4 cm RMS).
-FeatureParams sick_params() {
-  FeatureParams p = real_params();
-  p.range_noise_fraction = 0.002;
-  p.range_noise_min_m = 0.015;
-  // 1 deg beams: small objects give few points. 3 beams span 3 deg, still more than the
-  // default 6 URG-04LX beams (2.1 deg); with 4, a quarter of the valid beams of the crowded
-  // halls (acapulco, edmonton: legs, chairs, posts) lie in clusters or pieces too small.
-  p.min_points = 3;
-  // Beams between two splits or at a corner join a neighbouring piece that still fits.
-  p.small_piece_max_rms_sigmas = 3.0;
-  // A finer split (0.01 m + 3 sigma instead of 0.03 m + 3 sigma) keeps the pieces of cluttered
-  // halls within the 3 cm cap instead of dropping them whole.
-  p.split_threshold_m = 0.01;
-  return p;
+
+// What ships: the config the tools use for that laser (config/carmen.toml for the CARMEN logs'
+// SICK lasers, config/splamd.toml for the URG-04LX), read from the source tree.
+splam::host::SplamConfig shipped(const char* name) {
+  return splam::host::load_config(splam::test::source_dir() / "config" / name);
 }
 
 void run_file(const std::string& rel, int first, int count, int stride, Judged& j,
-              const FeatureParams& params = FeatureParams{}) {
+              const splam::host::SplamConfig& cfg) {
   const auto path = splam::test::shared_file_or_skip(rel);
-  FeatureExtractor fx(params);
+  FeatureExtractor fx(cfg.features);
+  FeatureParams uncapped = cfg.features;
+  uncapped.feature_max_rms_m = 5.0;
+  uncapped.feature_max_rms_sigmas = 0.0;
+  FeatureExtractor fx_uncapped(uncapped);
   auto fs = std::make_unique<FeatureSet>();
   auto scan = std::make_unique<LaserScan>();
   for (int i = 0; i < count; ++i) {
@@ -97,84 +104,70 @@ void run_file(const std::string& rel, int first, int count, int stride, Judged& 
     splam::host::features::ScanFileInfo info;
     std::string error;
     INFO(rel << " index " << index);
-    REQUIRE(splam::host::features::load_scan_file(path, index, *scan, info, error));
+    REQUIRE(splam::host::features::load_scan_file(path, index, *scan, info, error, cfg.carmen));
+    REQUIRE(fx_uncapped.extract(*scan, *fs) == ExtractStatus::kOk);
+    judge_uncapped(*scan, *fs, j);
     REQUIRE(fx.extract(*scan, *fs) == ExtractStatus::kOk);
     judge(*scan, *fs, rel + " #" + std::to_string(index), j);
   }
 }
 
-void check(const Judged& j, bool check_coverage = true) {
+// With feature_max_rms_sigmas = 0 (carmen.toml) the extractor itself drops every feature whose
+// kept points fit worse than feature_max_rms_m = 3 cm RMS, so "every feature within 3 cm" is given
+// by the cap as long as the figure the cap examines is the true one: the test recomputes it from
+// the points (it must agree with residual_rms_m). What the cap does not give, and is checked:
+// - the kept points are nearly all the points of the feature's span (no low RMS by dropping points);
+// - the cap is not what makes the features good: with it off, the features over 3 cm that it
+//   removes cover at most 5% of the valid beams (measured 0 to 4.1%);
+// - coverage >= 80% with the cap as shipped.
+void check(const Judged& j) {
   INFO("scans " << j.scans << " features " << j.features << " over 3 cm " << j.bad_features << " (worst "
-                << j.worst_rms << " m at " << j.worst << "), coverage " << double(j.covered) / j.valid);
+                << j.worst_rms << " m at " << j.worst << "), coverage " << j.coverage() << " (cap off "
+                << j.coverage_uncapped() << ", " << j.uncapped_over_3cm << " features over 3 cm), points kept "
+                << double(j.kept_points) / std::max(1L, j.span_points) << " (worst feature " << j.worst_kept_share
+                << ", under half " << j.thin_features << "), worst span rms " << j.worst_span_rms
+                << ", residual misreported " << j.misreported);
   CHECK(j.features > 0);
   CHECK(j.bad_features == 0);
-  if (check_coverage) CHECK(double(j.covered) / j.valid >= 0.80);
+  CHECK(j.misreported == 0);
+  CHECK(double(j.kept_points) / std::max(1L, j.span_points) >= 0.98);
+  CHECK(j.thin_features == 0);
+  CHECK(j.coverage() >= 0.80);
+  CHECK(j.coverage_uncapped() - j.coverage() <= 0.05);
 }
 
 }  // namespace
 
 TEST_CASE("the real URG-04LX capture", "[features][shared]") {
+  // splamd.toml as shipped scales the cap with the URG-04LX's 1% noise model (2.5 sigma: 8.8 cm
+  // at 3.5 m) and keeps one 6-beam piece at 3.5 m with 3.5 cm RMS (an edge; the capture's walls
+  // are far less noisy than 1%: 1.3 cm RMS at 5.4 m). The issue's 3 cm bound needs the cap at
+  // 3 cm alone, as carmen.toml has it: the one departure from the shipped file here.
+  auto cfg = shipped("splamd.toml");
+  cfg.features.feature_max_rms_sigmas = 0.0;
   Judged j;
-  run_file("scip/urg04lx-ug01-gd-0044-0725-01.bin", 0, 1, 1, j, real_params());
+  run_file("scip/urg04lx-ug01-gd-0044-0725-01.bin", 0, 1, 1, j, cfg);
   check(j);
 }
 
 TEST_CASE("CARMEN logs: intel, aces, fr079, mit-csail", "[features][shared]") {
+  const auto cfg = shipped("carmen.toml");
   for (const char* log : {"carmen/intel.clf.gz", "carmen/aces.clf.gz", "carmen/fr079.clf.gz", "carmen/mit-csail.clf.gz"}) {
     Judged j;
-    run_file(log, 100, 20, 97, j, sick_params());
     INFO(log);
+    run_file(log, 100, 20, 97, j, cfg);
     check(j);
   }
 }
 
 TEST_CASE("CARMEN logs of curved buildings: acapulco, edmonton, fhw", "[features][shared]") {
+  const auto cfg = shipped("carmen.toml");
   for (const char* log : {"carmen/gmapping-corrected/acapulco-corrected.log.gz",
                           "carmen/gmapping-corrected/edmonton-corrected.log.gz",
                           "carmen/gmapping-corrected/fhw-corrected.log.gz"}) {
     Judged j;
-    run_file(log, 20, 20, 15, j, sick_params());
     INFO(log);
-    WARN(log << " coverage " << double(j.covered) / j.valid);
+    run_file(log, 20, 20, 15, j, cfg);
     check(j);
-    REQUIRE(double(j.covered) / j.valid >= 0.80);
   }
-}
-
-TEST_CASE("splam-features writes the features of the real scan as map.json features and an SVG", "[features][shared][tool]") {
-  const auto capture = splam::test::shared_file_or_skip("scip/urg04lx-ug01-gd-0044-0725-01.bin");
-  const auto tool = splam::test::binary_dir() / "bin" / "splam-features";
-  if (!std::filesystem::exists(tool)) splam::test::skip_test("splam-features is not built");
-  const auto dir = std::filesystem::temp_directory_path() / ("splam_features_test_" + std::to_string(::getpid()));
-  std::filesystem::create_directories(dir);
-  const std::string cmd = tool.string() + " --scan " + capture.string() + " --svg " + (dir / "f.svg").string() +
-                          " --json " + (dir / "f.json").string() + " > " + (dir / "out.txt").string();
-  REQUIRE(std::system(cmd.c_str()) == 0);
-  std::ifstream in(dir / "f.json");
-  const auto doc = nlohmann::json::parse(in);
-  CHECK(doc.at("format") == "splam-map/1");
-  CHECK(doc.at("frame") == "sensor");
-  REQUIRE(doc.at("features").size() >= 3);
-  for (const auto& f : doc.at("features")) {
-    const std::string kind = f.at("kind");
-    const int degree = f.at("degree");
-    const auto n = f.at("control_points").size();
-    CHECK((kind == "line" || kind == "curve"));
-    if (kind == "line") CHECK((degree == 1 && n == 2));
-    else CHECK(degree == 3);
-    CHECK(f.at("knots").size() == n + degree + 1);
-    CHECK(f.at("length_m").get<double>() > 0.0);
-  }
-  std::ifstream svg(dir / "f.svg");
-  const std::string text((std::istreambuf_iterator<char>(svg)), std::istreambuf_iterator<char>());
-  CHECK(text.find("<svg") != std::string::npos);
-  CHECK(text.find("features") != std::string::npos);
-  // A bad file is refused with a message naming it.
-  const std::string bad = tool.string() + " --scan " + (dir / "missing.bin").string() + " 2> " +
-                          (dir / "err.txt").string();
-  CHECK(std::system(bad.c_str()) != 0);
-  std::ifstream err(dir / "err.txt");
-  const std::string etext((std::istreambuf_iterator<char>(err)), std::istreambuf_iterator<char>());
-  CHECK(etext.find("missing.bin") != std::string::npos);
-  std::filesystem::remove_all(dir);
 }
