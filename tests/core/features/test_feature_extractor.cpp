@@ -20,6 +20,7 @@
 using namespace splam::core;
 using splam::test::Scene;
 constexpr double kPi = std::numbers::pi;
+const double kCurveMinSegmentM = FeatureParams{}.curve_min_segment_m;  // D_min
 
 namespace {
 
@@ -28,6 +29,11 @@ struct Accuracy {
   std::vector<double> feature_rms;     // per judged feature
   long wall_beams = 0, covered_beams = 0;
   int circles = 0, circles_single_curve = 0;
+  // Circle and arc runs whose beams one curve covers (at least 90% of them; the curve may go on
+  // along a tangent wall), and runs seen as a zig-zag: two or more lines shorter than D_min.
+  int circles_in_one_curve = 0, circles_zigzag = 0;
+  // The same for arcs of radius over 3 m (element kind 3; the worlds' halls and ring corridors).
+  int wide_arcs = 0, wide_arcs_in_one_curve = 0, wide_arcs_zigzag = 0;
   int segment_runs = 0, segment_runs_as_one_line = 0;
   int scans = 0;
 
@@ -106,7 +112,7 @@ void judge(const FeatureSet& fs, const Pose2& T_w_s, const LaserScan& scan, cons
     const int len = static_cast<int>(c - b);
     if (e >= 0 && len >= 30) {
       int n_feat = 0, n_kind = 0;
-      const int kind = element_kind(e);  // 0 segment, 1 circle, 2 other
+      const int kind = element_kind(e);  // 0 segment, 1 circle or arc (r <= 3 m), 2 other, 3 arc r > 3 m
       for (int f = 0; f < fs.count; ++f) {
         const Feature& F = fs.items[f];
         if (dominant[f] != e || F.last_beam < static_cast<int>(b) || F.first_beam >= static_cast<int>(c)) continue;
@@ -116,9 +122,30 @@ void judge(const FeatureSet& fs, const Pose2& T_w_s, const LaserScan& scan, cons
       if (std::getenv("FEAT_DEBUG") && kind <= 1 && !(n_feat == 1 && n_kind == 1))
         fprintf(stderr, "scan %d element %d kind %d beams %u..%u: %d features, %d of the right kind\n", acc.scans, e,
                 kind, b, c - 1, n_feat, n_kind);
-      if (kind == 1) {
-        ++acc.circles;
-        acc.circles_single_curve += n_feat == 1 && n_kind == 1;
+      if (kind == 1 || kind == 3) {
+        int best_cover = 0, short_lines = 0;
+        for (int f = 0; f < fs.count; ++f) {
+          const Feature& F = fs.items[f];
+          const int lo = std::max<int>(F.first_beam, static_cast<int>(b));
+          const int hi = std::min<int>(F.last_beam, static_cast<int>(c) - 1);
+          if (hi < lo) continue;
+          if (F.kind == FeatureKind::kCurve) best_cover = std::max(best_cover, hi - lo + 1);
+          else short_lines += F.length_m < kCurveMinSegmentM;
+        }
+        const bool one_curve = best_cover >= 0.9 * len;
+        if (kind == 1) {
+          ++acc.circles;
+          acc.circles_single_curve += n_feat == 1 && n_kind == 1;
+          acc.circles_in_one_curve += one_curve;
+          acc.circles_zigzag += short_lines >= 2;
+        } else {
+          ++acc.wide_arcs;
+          acc.wide_arcs_in_one_curve += one_curve;
+          acc.wide_arcs_zigzag += short_lines >= 2;
+        }
+        if (std::getenv("FEAT_DEBUG") && (!one_curve || short_lines >= 2))
+          fprintf(stderr, "scan %d arc element %d beams %u..%u: best curve covers %d, %d short lines\n", acc.scans,
+                  e, b, c - 1, best_cover, short_lines);
       } else if (kind == 0) {
         ++acc.segment_runs;
         acc.segment_runs_as_one_line += n_feat == 1 && n_kind == 1;
@@ -210,16 +237,18 @@ TEST_CASE("random scenes of lines, corners, circles and ellipses are extracted a
   INFO("samples " << acc.sample_dist.size() << " rms " << acc.rms() << " q99 " << acc.quantile_dist(0.99)
                   << " median feature rms " << acc.median_feature_rms() << " coverage "
                   << double(acc.covered_beams) / acc.wall_beams << " circles " << acc.circles_single_curve << "/"
-                  << acc.circles << " segment runs " << acc.segment_runs_as_one_line << "/" << acc.segment_runs);
+                  << acc.circles << " in one curve " << acc.circles_in_one_curve << " zig-zag " << acc.circles_zigzag
+                  << " segment runs " << acc.segment_runs_as_one_line << "/" << acc.segment_runs);
   CHECK(acc.sample_dist.size() > 10000);
   CHECK(acc.rms() <= 0.015);
   CHECK(acc.quantile_dist(0.99) <= 0.05);
   CHECK(acc.median_feature_rms() <= 0.01);
   CHECK(double(acc.covered_beams) / acc.wall_beams >= 0.95);
   CHECK(acc.circles >= 50);
-  // Lines as lines, circles as single curves; a few grazing, noisy views (1% noise at 4 m is
-  // 4 cm) are allowed to fail.
+  // Lines as lines, circles as single curves (measured 135 of 137, no zig-zag); a few grazing,
+  // noisy views (1% noise at 4 m is 4 cm) are allowed to fail.
   CHECK(acc.circles_single_curve >= 0.97 * acc.circles);
+  CHECK(acc.circles_zigzag == 0);
   CHECK(acc.segment_runs_as_one_line >= 0.98 * acc.segment_runs);
 }
 
@@ -252,8 +281,9 @@ TEST_CASE("scans ray cast in the project's worlds are extracted accurately", "[f
     };
     auto kind_of = [&](int e) {
       const auto t = el[e].type;
-      return t == splam::hil::WallType::kSegment ? 0
-             : (t == splam::hil::WallType::kArc || t == splam::hil::WallType::kCircle) ? 1 : 2;
+      if (t == splam::hil::WallType::kSegment) return 0;
+      if (t != splam::hil::WallType::kArc && t != splam::hil::WallType::kCircle) return 2;
+      return el[e].radius_m <= 3.0 ? 1 : 3;  // the issue's circles are 0.3-3 m
     };
     std::uniform_real_distribution<double> X(world.bounds().min.x(), world.bounds().max.x());
     std::uniform_real_distribution<double> Y(world.bounds().min.y(), world.bounds().max.y());
@@ -277,18 +307,34 @@ TEST_CASE("scans ray cast in the project's worlds are extracted accurately", "[f
   INFO("scans " << acc.scans << " samples " << acc.sample_dist.size() << " rms " << acc.rms() << " q99 "
                 << acc.quantile_dist(0.99) << " median feature rms " << acc.median_feature_rms() << " coverage "
                 << double(acc.covered_beams) / acc.wall_beams << " arcs " << acc.circles_single_curve << "/"
-                << acc.circles << " segment runs " << acc.segment_runs_as_one_line << "/" << acc.segment_runs);
+                << acc.circles << " in one curve " << acc.circles_in_one_curve << " zig-zag " << acc.circles_zigzag
+                << " segment runs " << acc.segment_runs_as_one_line << "/" << acc.segment_runs);
   CHECK(acc.scans >= 40);
   CHECK(acc.rms() <= 0.015);
   CHECK(acc.quantile_dist(0.99) <= 0.05);
   CHECK(acc.median_feature_rms() <= 0.01);
   CHECK(double(acc.covered_beams) / acc.wall_beams >= 0.95);
-  // KNOWN GAP: the worlds round their corners with arcs tangent to the walls; the extractor
-  // often makes one curve of a wall and its rounded corner (about 9 in 10 arcs and segments come
-  // out as one curve / one line here, against 98% in the random scenes). Printed, not checked.
+  // Circles and arcs as single curves, with no zig-zag of short lines. The worlds round corners
+  // with arcs tangent to their walls, and one curve often runs on along the wall (a smooth wall
+  // and its corner as one curve): counted as one curve when a curve covers 90% of the arc's beams.
+  // Arcs of radius over 3 m (halls, ring corridors of 5-8.2 m) bend less than the noise over a
+  // short view (a 1 m piece of an 8 m arc has a 1.5 cm sagitta against 1-4 cm of noise): some
+  // come out as a line or a curve and a line, never as a zig-zag. Measured at seed 4242: 33 of
+  // 33 arcs and circles up to 3 m in one curve (32 as exactly one curve feature), 43 of 47 wider
+  // arcs; with curves disabled, 18 of the 33 come out as zig-zags.
+  CHECK(acc.circles >= 25);
+  CHECK(acc.circles_in_one_curve >= 0.97 * acc.circles);
+  CHECK(acc.circles_zigzag == 0);
+  CHECK(acc.wide_arcs >= 15);
+  CHECK(acc.wide_arcs_in_one_curve >= 0.85 * acc.wide_arcs);
+  CHECK(acc.wide_arcs_zigzag == 0);
+  // Walls as lines: a wall that runs on into a rounded corner is sometimes one curve with it.
+  CHECK(acc.segment_runs_as_one_line >= 0.9 * acc.segment_runs);
   WARN("worlds: " << acc.scans << " scans, rms " << acc.rms() << " m, q99 " << acc.quantile_dist(0.99)
                   << " m, median feature rms " << acc.median_feature_rms() << " m, coverage "
-                  << double(acc.covered_beams) / acc.wall_beams << ", arcs as one curve " << acc.circles_single_curve
-                  << "/" << acc.circles << ", segment runs as one line " << acc.segment_runs_as_one_line << "/"
-                  << acc.segment_runs);
+                  << double(acc.covered_beams) / acc.wall_beams << ", arcs and circles up to 3 m in one curve "
+                  << acc.circles_in_one_curve << "/" << acc.circles << " (exactly one curve feature "
+                  << acc.circles_single_curve << ", zig-zags " << acc.circles_zigzag << "), wider arcs in one curve "
+                  << acc.wide_arcs_in_one_curve << "/" << acc.wide_arcs << " (zig-zags " << acc.wide_arcs_zigzag
+                  << "), segment runs as one line " << acc.segment_runs_as_one_line << "/" << acc.segment_runs);
 }
