@@ -1,10 +1,14 @@
-// Feature extraction of a full 682-beam URG-04LX scan, points to features (targets: median
-// <= 150 us, p99 <= 400 us). Scans are ray cast in the project's worlds (config/worlds) from
-// free poses, with 1% range noise; each iteration extracts the next one.
+// Feature extraction of a full 682-beam URG-04LX scan, the whole path from ranges to points to
+// features (FeatureExtractor::extract; targets: median <= 150 us, p99 <= 400 us). Scans are ray
+// cast in the project's worlds (config/worlds) from free poses, with 1% range noise; each
+// iteration extracts the next of 64. Counters: median_us, p99_us, max_us in wall time; cpu_* in
+// thread CPU time (without the time other processes took the core); dearest_scan_us, the fastest
+// run of the costliest scan.
 #include <benchmark/benchmark.h>
 
 #include <algorithm>
 #include <chrono>
+#include <cstdlib>
 #include <filesystem>
 #include <memory>
 #include <random>
@@ -71,15 +75,19 @@ void BM_ExtractFullScan(benchmark::State& state) {
   };
   std::size_t i = 0;
   long features = 0;
+  // SPLAM_BENCH_SCAN=k extracts scan k only (for a profiler).
+  const int only = std::getenv("SPLAM_BENCH_SCAN") ? std::atoi(std::getenv("SPLAM_BENCH_SCAN")) : -1;
+  std::vector<double> scan_min_us(scans.size(), 1e300);  // each scan's fastest run: its own cost
   for (auto _ : state) {
     const double c0 = cpu_now();
     const auto t0 = std::chrono::steady_clock::now();
-    fx.extract(*scans[i % scans.size()], *fs);
+    fx.extract(*scans[only >= 0 ? static_cast<std::size_t>(only) : i % scans.size()], *fs);
     const auto t1 = std::chrono::steady_clock::now();
     cpu_us.push_back(cpu_now() - c0);
     benchmark::DoNotOptimize(fs->count);
     features += fs->count;
     us.push_back(std::chrono::duration<double, std::micro>(t1 - t0).count());
+    scan_min_us[i % scans.size()] = std::min(scan_min_us[i % scans.size()], us.back());
     ++i;
   }
   std::sort(us.begin(), us.end());
@@ -91,6 +99,12 @@ void BM_ExtractFullScan(benchmark::State& state) {
     std::sort(cpu_us.begin(), cpu_us.end());
     state.counters["cpu_median_us"] = cpu_us[cpu_us.size() / 2];
     state.counters["cpu_p99_us"] = cpu_us[std::min(cpu_us.size() - 1, cpu_us.size() * 99 / 100)];
+    // The dearest scan's own cost: a p99 near it comes from the scans, not from interruptions.
+    if (i >= scans.size()) {
+      const auto dear = std::max_element(scan_min_us.begin(), scan_min_us.end());
+      state.counters["dearest_scan_us"] = *dear;
+      state.counters["dearest_scan"] = static_cast<double>(dear - scan_min_us.begin());
+    }
     state.counters["features_per_scan"] = static_cast<double>(features) / static_cast<double>(us.size());
   }
 }
