@@ -13,6 +13,7 @@
 #include "core/features/feature_extractor.hpp"
 #include "firmware_host/config/config.hpp"
 #include "firmware_host/features/scan_source.hpp"
+#include "rt/alloc_counter.hpp"
 #include "tests/support/shared_data.hpp"
 
 using namespace splam::core;
@@ -27,6 +28,7 @@ struct Judged {
   // The same scans with the cap off: what the cap removes.
   long covered_uncapped = 0;
   int uncapped_over_3cm = 0;
+  std::uint64_t allocations = 0;  // heap allocations in extract() after each extractor's first scan
   double coverage() const { return double(covered) / std::max(1L, valid); }
   double coverage_uncapped() const { return double(covered_uncapped) / std::max(1L, valid); }
 };
@@ -107,7 +109,13 @@ void run_file(const std::string& rel, int first, int count, int stride, Judged& 
     REQUIRE(splam::host::features::load_scan_file(path, index, *scan, info, error, cfg.carmen));
     REQUIRE(fx_uncapped.extract(*scan, *fs) == ExtractStatus::kOk);
     judge_uncapped(*scan, *fs, j);
-    REQUIRE(fx.extract(*scan, *fs) == ExtractStatus::kOk);
+    ExtractStatus st = ExtractStatus::kOk;
+    {
+      splam::rt::AllocationScope scope;
+      st = fx.extract(*scan, *fs);
+      if (i > 0) j.allocations += scope.count();
+    }
+    REQUIRE(st == ExtractStatus::kOk);
     judge(*scan, *fs, rel + " #" + std::to_string(index), j);
   }
 }
@@ -126,8 +134,9 @@ void check(const Judged& j) {
                 << j.coverage_uncapped() << ", " << j.uncapped_over_3cm << " features over 3 cm), points kept "
                 << double(j.kept_points) / std::max(1L, j.span_points) << " (worst feature " << j.worst_kept_share
                 << ", under half " << j.thin_features << "), worst span rms " << j.worst_span_rms
-                << ", residual misreported " << j.misreported);
+                << ", residual misreported " << j.misreported << ", allocations " << j.allocations);
   CHECK(j.features > 0);
+  CHECK(j.allocations == 0);
   CHECK(j.bad_features == 0);
   CHECK(j.misreported == 0);
   CHECK(double(j.kept_points) / std::max(1L, j.span_points) >= 0.98);
