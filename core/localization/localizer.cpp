@@ -229,7 +229,7 @@ void Localizer::prepare_observations(const FeatureSet& fs, const Pose2& T_map_ba
         const double step = std::max(0.08, len / (kCurveSamples - 1));
         o.sample_count = f.curve.sample_equal_arclength(step, {o.samples_laser.data(), static_cast<std::size_t>(kCurveSamples)});
       }
-      o.usable = o.sample_count >= 2 && (f.last_point - f.first_point + 1) >= 3;
+      o.usable = o.sample_count >= 2 && (f.last_point - f.first_point + 1) >= params_.min_observed_points;
     }
     for (int k = 0; k < o.sample_count; ++k)
       o.samples[static_cast<std::size_t>(k)] = T_map_laser.transform(o.samples_laser[static_cast<std::size_t>(k)]);
@@ -399,6 +399,7 @@ int Localizer::solve_pose(const Pose2& T_pred, Pose2& T_est, Eigen::Matrix3d& H_
     Eigen::Vector3d g = Eigen::Vector3d::Zero();
     double ss = 0.0, wsum = 0.0;
     matched = 0;
+    int support = 0;
     const double c = std::cos(T_est.th_rad), s = std::sin(T_est.th_rad);
     const Vec2 t(T_est.x_m, T_est.y_m);
     for (int pi = 0; pi < w.point_count; ++pi) {
@@ -420,6 +421,7 @@ int Localizer::solve_pose(const Pose2& T_pred, Pose2& T_est, Eigen::Matrix3d& H_
       if (best_a < 0 || best.at_end != 0) continue;  // past the map curve's end: no information
       const double r = best.normal.dot(pm - best.point);
       const double ar = std::abs(r);
+      support += ar < params_.support_m ? 1 : 0;
       if (ar > gate) continue;
       sp.assoc = best_a;
       // Established map features anchor the pose; young ones (possibly clutter or placed while
@@ -436,6 +438,7 @@ int Localizer::solve_pose(const Pose2& T_pred, Pose2& T_est, Eigen::Matrix3d& H_
       wsum += wgt;
       ++matched;
     }
+    last_support_ = support;
     if (matched < 3) break;
     rms = std::sqrt(ss / std::max(wsum, 1e-9));
     // Solve in the directions the matches constrain; the others keep the prediction. The
@@ -466,6 +469,12 @@ int Localizer::solve_pose(const Pose2& T_pred, Pose2& T_est, Eigen::Matrix3d& H_
     if (prior_info_s_.isZero()) {  // no prior: plain Gauss-Newton in the constrained subspace
       A = Hc + (Eigen::Matrix3d::Identity() - Pc);
       b = gc;
+    }
+    if (lock_rotation_) {  // the heading hypothesis of the prediction: translation only
+      A.row(2).setZero();
+      A.col(2).setZero();
+      A(2, 2) = 1.0;
+      b(2) = 0.0;
     }
     const Eigen::Vector3d dx = -A.ldlt().solve(b);
     info_s_ = info * Hc + prior_info_s_;
@@ -553,6 +562,41 @@ LocalizationResult Localizer::run(const FeatureSet& fs, const Pose2& T_odom_base
     associate();
     const Pose2 seed = T_est;
     matched_points = solve_pose(seed, T_est, H, rms, degenerate);
+  }
+
+  // A large heading correction is either the odometry's error (real logs turn badly) or a wrong
+  // basin (points slid onto neighbouring walls). Both hypotheses are solved and the one that puts
+  // more points on the map wins; a tie keeps the smaller correction.
+  if (params_.recheck_rotation_rad > 0.0 && matched_points >= params_.min_matches &&
+      std::abs(wrap_angle(T_est.th_rad - T_pred.th_rad)) > params_.recheck_rotation_rad) {
+    const Pose2 T_a = T_est;
+    const int support_a = last_support_;
+    prepare_observations(fs, T_pred, true);
+    associate();
+    Pose2 T_b = T_pred;
+    Eigen::Matrix3d H_b;
+    double rms_b = 0.0;
+    int degenerate_b = 3;
+    lock_rotation_ = true;
+    int matched_b = solve_pose(T_pred, T_b, H_b, rms_b, degenerate_b);
+    lock_rotation_ = false;
+    // Free the heading again from the locked solution (it may still turn a little).
+    if (matched_b >= params_.min_matches) matched_b = solve_pose(T_b, T_b, H_b, rms_b, degenerate_b);
+    const int support_b = last_support_;
+    const bool keep_b = matched_b >= params_.min_matches &&
+                        std::abs(wrap_angle(T_b.th_rad - T_pred.th_rad)) < std::abs(wrap_angle(T_a.th_rad - T_pred.th_rad)) &&
+                        static_cast<double>(support_b) >= params_.recheck_support_ratio * support_a;
+    if (keep_b) {
+      T_est = T_b;
+      H = H_b;
+      rms = rms_b;
+      degenerate = degenerate_b;
+      matched_points = matched_b;
+    } else {
+      prepare_observations(fs, T_a, true);
+      associate();
+      matched_points = solve_pose(T_a, T_est, H, rms, degenerate);
+    }
   }
 
   const Pose2 corr = between(T_pred, T_est);

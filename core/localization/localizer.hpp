@@ -37,6 +37,7 @@ struct LocalizerParams {
   Pose2 T_base_laser{};            // laser mounting on the base
 
   // Association (paper).
+  int min_observed_points = 3;     // observed features with fewer points are not associated
   double d_min_m = 0.5;            // crude: control points (or observed points) this close
   double l_max_m = 0.3;            // fine: overlaps differing by more are trimmed to equal length
   double end_check_m = 0.45;       // fine: end-to-end distance check (Fig. 6)
@@ -61,6 +62,10 @@ struct LocalizerParams {
   double degenerate_eig = 15.0;    // normal-matrix eigenvalue (in effective points) below which a
                                    // direction is unconstrained and keeps the prediction
   double rotation_scale_m = 2.0;   // lever arm that makes a rotation comparable to a translation
+  double support_m = 0.05;          // a point this close to its map curve supports the pose
+  double recheck_rotation_rad = 0.0; // heading corrections beyond this are checked against the
+                                     // prediction's heading (solved with it locked first): 0 = off
+  double recheck_support_ratio = 0.95;  // ... which wins with this share of the support
   double max_correction_m = 0.6;   // corrections beyond these are refused (wrong association)
   double max_correction_rad = 0.25;
   double converge_m = 1e-4, converge_rad = 1e-5;
@@ -185,6 +190,8 @@ class Localizer {
   void push_record(const LocalizationResult& r, std::int64_t stamp_ns, const Pose2& T_odom_base);
 
   LocalizerParams params_;
+  bool lock_rotation_ = false;  // solve_pose(): translation only
+  int last_support_ = 0;        // solve_pose(): points within support_m at the last iteration
   FeatureExtractor extractor_;
   FeatureMap map_;
   std::unique_ptr<FeatureSet> features_;

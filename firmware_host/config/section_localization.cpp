@@ -11,6 +11,7 @@ void read_section(TableReader& t, core::LocalizerParams& p) {
   t.get("laser_y_m", p.T_base_laser.y_m, -2.0, 2.0);
   t.get("laser_th_rad", p.T_base_laser.th_rad, -3.15, 3.15);
 
+  t.get("min_observed_points", p.min_observed_points, 2, 4096);
   t.get("d_min_m", p.d_min_m, 0.01, 5.0);
   t.get("l_max_m", p.l_max_m, 0.0, 10.0);
   t.get("end_check_m", p.end_check_m, 0.01, 5.0);
@@ -34,6 +35,9 @@ void read_section(TableReader& t, core::LocalizerParams& p) {
   t.get("min_matches", p.min_matches, 3, 4096);
   t.get("degenerate_eig", p.degenerate_eig, 0.0, 1e6);
   t.get("rotation_scale_m", p.rotation_scale_m, 0.1, 100.0);
+  t.get("support_m", p.support_m, 0.001, 1.0);
+  t.get("recheck_rotation_rad", p.recheck_rotation_rad, 0.0, 3.15);
+  t.get("recheck_support_ratio", p.recheck_support_ratio, 0.0, 10.0);
   t.get("max_correction_m", p.max_correction_m, 0.0, 10.0);
   t.get("max_correction_rad", p.max_correction_rad, 0.0, 3.15);
 

@@ -263,3 +263,22 @@ TEST_CASE("a feature seen once and then seen through is pruned", "[core][localiz
   for (const MapFeature& f : rig.loc.map().slots())
     if (f.alive) CHECK(std::abs(f.bb_min.x() - 4.0) + std::abs(f.bb_max.x() - 4.0) > 0.1);
 }
+
+TEST_CASE("with the heading recheck on, a 5 degree odometry heading error is still corrected",
+          "[core][localization]") {
+  LocalizerParams lp;
+  lp.recheck_rotation_rad = 0.03;  // 1.7 deg: the odometry's 5 deg error below is rechecked
+  lp.rotation_scale_m = 0.5;
+  Rig rig(kRoom, lp);
+  const Pose2 t0{2.0, 3.0, 0.3};
+  rig.loc.reset(t0);
+  rig.step(t0, {});
+  const Pose2 motion{0.25, 0.0, 0.1};
+  const Pose2 t1 = t0 * motion;
+  // The odometry turns 5 degrees too far: the prediction's heading is wrong and must lose.
+  const Pose2 odo1{motion.x_m, motion.y_m, motion.th_rad + 0.087};
+  const auto r = rig.step(t1, odo1);
+  REQUIRE(r.status == LocStatus::kLocalized);
+  CHECK(rot_err(r.T_map_base, t1) < 0.003);
+  CHECK(pos_err(r.T_map_base, t1) < 0.01);
+}
