@@ -151,7 +151,9 @@ TEST_CASE("the real URG-04LX capture", "[features][shared]") {
   // splamd.toml as shipped scales the cap with the URG-04LX's 1% noise model (2.5 sigma: 8.8 cm
   // at 3.5 m) and keeps one 6-beam piece at 3.5 m with 3.5 cm RMS (an edge; the capture's walls
   // are far less noisy than 1%: 1.3 cm RMS at 5.4 m). The 3 cm bound needs the cap at
-  // 3 cm alone, as carmen.toml has it: the one departure from the shipped file here.
+  // 3 cm alone, as carmen.toml has it: the one departure from the shipped file here. splamd.toml
+  // cannot ship that: at 1% noise a 3 cm cap drops far walls (synthetic coverage 64% in the
+  // random scenes, 80% in the worlds, against the 95% required).
   auto cfg = shipped("splamd.toml");
   cfg.features.feature_max_rms_sigmas = 0.0;
   Judged j;
