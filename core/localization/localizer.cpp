@@ -52,6 +52,7 @@ struct Localizer::Workspace {
   std::vector<int> candidates;
   struct SolverPoint {
     Vec2 p_base;
+    double w_range = 1.0;  // sampling-density weight (range_weight_ref_m)
     int obs;
     std::array<int, kMaxAssoc> seg;
     int assoc = -1;  // which association it matched last
@@ -380,6 +381,12 @@ int Localizer::solve_pose(const Pose2& T_pred, Pose2& T_est, Eigen::Matrix3d& H_
       if (w.point_count >= params_.max_points) break;
       Workspace::SolverPoint& sp = w.points[static_cast<std::size_t>(w.point_count++)];
       sp.p_base = params_.T_base_laser.transform(fs.points[static_cast<std::size_t>(k)]);
+      // Beams sample a wall every r * dphi: a point far away stands for more wall (and constrains
+      // the heading more) than one nearby; equal weight per beam lets near clutter dominate.
+      sp.w_range = params_.range_weight_ref_m > 0.0
+                       ? std::clamp(fs.points[static_cast<std::size_t>(k)].norm() / params_.range_weight_ref_m,
+                                    params_.range_weight_min, params_.range_weight_max)
+                       : 1.0;
       sp.obs = oi;
       sp.seg.fill(-1);
       sp.assoc = -1;
@@ -428,7 +435,7 @@ int Localizer::solve_pose(const Pose2& T_pred, Pose2& T_est, Eigen::Matrix3d& H_
       // drifting) count less.
       const int obs_n = map_.feature(o.assoc[static_cast<std::size_t>(best_a)].slot).observations;
       const double conf = static_cast<double>(obs_n) / (obs_n + params_.young_feature_observations);
-      const double wgt_geo = ar <= params_.huber_m ? 1.0 : params_.huber_m / ar;
+      const double wgt_geo = (ar <= params_.huber_m ? 1.0 : params_.huber_m / ar) * sp.w_range;
       const double wgt = conf * wgt_geo;
       const Eigen::Vector3d J(best.normal.x(), best.normal.y(), best.normal.dot(perp(pm - t)) / L);
       H.noalias() += wgt * J * J.transpose();

@@ -62,6 +62,8 @@ struct LocalizerParams {
   double degenerate_eig = 15.0;    // normal-matrix eigenvalue (in effective points) below which a
                                    // direction is unconstrained and keeps the prediction
   double rotation_scale_m = 2.0;   // lever arm that makes a rotation comparable to a translation
+  double range_weight_ref_m = 0.0;  // point weight range / this (clamped below): 0 = equal weights
+  double range_weight_min = 0.25, range_weight_max = 4.0;
   double support_m = 0.05;          // a point this close to its map curve supports the pose
   double recheck_rotation_rad = 0.0; // heading corrections beyond this are checked against the
                                      // prediction's heading (solved with it locked first): 0 = off

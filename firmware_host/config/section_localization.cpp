@@ -35,6 +35,9 @@ void read_section(TableReader& t, core::LocalizerParams& p) {
   t.get("min_matches", p.min_matches, 3, 4096);
   t.get("degenerate_eig", p.degenerate_eig, 0.0, 1e6);
   t.get("rotation_scale_m", p.rotation_scale_m, 0.1, 100.0);
+  t.get("range_weight_ref_m", p.range_weight_ref_m, 0.0, 100.0);
+  t.get("range_weight_min", p.range_weight_min, 0.0, 100.0);
+  t.get("range_weight_max", p.range_weight_max, 0.0, 100.0);
   t.get("support_m", p.support_m, 0.001, 1.0);
   t.get("recheck_rotation_rad", p.recheck_rotation_rad, 0.0, 3.15);
   t.get("recheck_support_ratio", p.recheck_support_ratio, 0.0, 10.0);

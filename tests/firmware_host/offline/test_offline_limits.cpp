@@ -45,8 +45,8 @@ TEST_CASE("ACES local relations within 0.035 m and 0.33 deg", "[host][offline][d
   const auto r = run_and_score("carmen/aces.clf.gz", "carmen/relations/aces.relations");
   CHECK(r.local.trans_mean_m <= 0.035);
   CHECK(r.local.rot_mean_deg <= 0.33);
-  // Drift (no loop closure yet): measured 0.40 m / 0.89 deg.
-  CHECK(r.all.trans_mean_m <= 0.6);
+  // Drift (no loop closure yet): measured 0.27 m / 0.54 deg.
+  CHECK(r.all.trans_mean_m <= 0.45);
 }
 
 TEST_CASE("FR079 local relations within 0.030 m and 0.38 deg", "[host][offline][data][.limits]") {
@@ -56,10 +56,10 @@ TEST_CASE("FR079 local relations within 0.030 m and 0.38 deg", "[host][offline][
 }
 
 TEST_CASE("FR079 regression guard: local relations within 0.032 m and 0.6 deg", "[host][offline][data]") {
-  // Measured 0.0301 m / 0.527 deg (the issue's 0.38 deg is not met yet: the test above).
+  // Measured 0.0285 m / 0.529 deg (the issue's 0.38 deg is not met yet: the test above).
   const auto r = run_and_score("carmen/fr079.clf.gz", "carmen/relations/fr079.relations");
   CHECK(r.local.trans_mean_m <= 0.032);
   CHECK(r.local.rot_mean_deg <= 0.6);
-  // With the odometry repaired (reversing) the drift is 0.10 m / 1.5 deg; 3.97 m / 12.6 deg before.
+  // With the odometry repaired (reversing) the drift is 0.035 m / 0.55 deg; 3.97 m / 12.6 deg before.
   CHECK(r.all.trans_mean_m <= 0.3);
 }
