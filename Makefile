@@ -23,7 +23,7 @@ else
 endif
 CTEST_FLAGS += --output-on-failure --timeout 900 -j $(JOBS)
 
-.PHONY: all deps configure build test bench demo clean
+.PHONY: logs all deps configure build test bench demo clean
 
 all: build
 
@@ -50,7 +50,12 @@ bench: build
 
 # The most complete end-to-end piece there is (see the README for what it runs).
 demo: build
-	@bash tools/demo.sh $(BUILD_DIR)
+	@bash firmware_host/scripts/demo.sh $(BUILD_DIR)
+
+# splam-offline over every CARMEN log of ../shared/data (scored where relations exist); the maps
+# land in $(BUILD_DIR)/runs/maps. firmware_host/eval/maps/ keeps the copies the README quotes.
+logs: build
+	@bash firmware_host/scripts/run_all_logs.sh $(BUILD_DIR)/runs
 
 clean:
 	rm -rf build build-asan build-tsan
