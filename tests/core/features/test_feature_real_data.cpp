@@ -126,9 +126,9 @@ void run_file(const std::string& rel, int first, int count, int stride, Judged& 
 // the points (it must agree with residual_rms_m). What the cap does not give, and is checked:
 // - the kept points are nearly all the points of the feature's span (no low RMS by dropping points);
 // - the cap is not what makes the features good: with it off, the features over 3 cm that it
-//   removes cover at most 5% of the valid beams (measured 0 to 4.1%);
-// - coverage >= 80% with the cap as shipped.
-void check(const Judged& j) {
+//   removes cover at most 5% of the valid beams (measured 0 to 4.9%);
+// - coverage >= 80% with the cap as shipped (fr-clinic: see its test).
+void check(const Judged& j, double min_coverage = 0.80) {
   INFO("scans " << j.scans << " features " << j.features << " over 3 cm " << j.bad_features << " (worst "
                 << j.worst_rms << " m at " << j.worst << "), coverage " << j.coverage() << " (cap off "
                 << j.coverage_uncapped() << ", " << j.uncapped_over_3cm << " features over 3 cm), points kept "
@@ -141,7 +141,7 @@ void check(const Judged& j) {
   CHECK(j.misreported == 0);
   CHECK(double(j.kept_points) / std::max(1L, j.span_points) >= 0.98);
   CHECK(j.thin_features == 0);
-  CHECK(j.coverage() >= 0.80);
+  CHECK(j.coverage() >= min_coverage);
   CHECK(j.coverage_uncapped() - j.coverage() <= 0.05);
 }
 
@@ -169,6 +169,18 @@ TEST_CASE("CARMEN logs: intel, aces, fr079, mit-csail", "[features][shared]") {
     run_file(log, 100, 20, 97, j, cfg);
     check(j);
   }
+}
+
+TEST_CASE("CARMEN log of the FR clinic", "[features][shared]") {
+  // KNOWN GAP: coverage 0.753 here (0.759 over 60 scans of the whole log), below the 0.80.
+  // The clinic's halls are large and sparse: many valid beams within 8 m fall on things only one
+  // or two 1 deg beams wide (min_points 2 would give 0.897; such 2-point "lines" say nothing), and
+  // the 3 cm cap removes features holding 4.9% of the beams (cap off: 0.802). Guarded at 0.72 so
+  // it does not get worse; the other checks hold as for every log.
+  const auto cfg = shipped("carmen.toml");
+  Judged j;
+  run_file("carmen/fr-clinic.clf.gz", 100, 20, 97, j, cfg);
+  check(j, 0.72);
 }
 
 TEST_CASE("CARMEN logs of curved buildings: acapulco, edmonton, fhw", "[features][shared]") {
