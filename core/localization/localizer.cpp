@@ -82,6 +82,12 @@ Localizer::Localizer(const FeatureParams& feature_params, const LocalizerParams&
     : params_(params),
       extractor_(feature_params),
       map_(map_params),
+      prev_map_([&] {
+        MapParams mp;
+        mp.capacity = std::max(params.scan_to_scan_capacity, 16);
+        mp.curve_capacity = mp.capacity / 2;
+        return mp;
+      }()),
       features_(std::make_unique<FeatureSet>()),
       ws_(std::make_unique<Workspace>()) {
   params_.max_associations = std::clamp(params_.max_associations, 1, kMaxAssoc);
@@ -104,6 +110,9 @@ Localizer::~Localizer() = default;
 
 void Localizer::reset(const Pose2& T_map_base_initial) {
   map_.clear();
+  prev_map_.clear();
+  prev_valid_ = false;
+  am_ = &map_;
   T_map_base_ = T_map_base_initial;
   P_.setZero();
   rot_scale_ = 1.0;
@@ -186,10 +195,15 @@ LocalizationResult Localizer::process_features(const FeatureSet& features, const
   return run(features, T_odom_base, nullptr);
 }
 
-void Localizer::predict(const Pose2& T_odom_base, Pose2& T_pred, Eigen::Matrix3d& P_pred) const {
+Pose2 Localizer::odometry_increment(const Pose2& T_odom_base) const {
   Pose2 d = between(T_odom_last_, T_odom_base);
   // Systematic odometry error learnt while localized (rotation scale, heading drift per metre).
   d.th_rad = d.th_rad * rot_scale_ + rot_per_m_ * std::hypot(d.x_m, d.y_m);
+  return d;
+}
+
+void Localizer::predict(const Pose2& T_odom_base, Pose2& T_pred, Eigen::Matrix3d& P_pred) const {
+  const Pose2 d = odometry_increment(T_odom_base);
   T_pred = T_map_base_ * d;
   const double c = std::cos(T_map_base_.th_rad), s = std::sin(T_map_base_.th_rad);
   Eigen::Matrix3d J = Eigen::Matrix3d::Identity();
@@ -203,6 +217,79 @@ void Localizer::predict(const Pose2& T_odom_base, Pose2& T_pred, Eigen::Matrix3d
   Q(0, 0) = Q(1, 1) = st * st;
   Q(2, 2) = sr * sr;
   P_pred = J * P_ * J.transpose() + Q;
+}
+
+void Localizer::predict_scan_to_scan(const FeatureSet& fs, const Pose2& T_odom_base, Pose2& T_pred,
+                                     Eigen::Matrix3d& P_pred) {
+  const Pose2 d_odo = odometry_increment(T_odom_base);
+  const double L = params_.rotation_scale_m;
+  const Eigen::Matrix3d Sinv = Eigen::Vector3d(1.0, 1.0, L).asDiagonal();
+  const Eigen::Matrix3d S = Eigen::Vector3d(1.0, 1.0, 1.0 / L).asDiagonal();
+  // The odometry increment's own noise (no accumulated pose uncertainty: both scans' frames are
+  // exact here) as the prior of the increment.
+  const double dist = std::hypot(d_odo.x_m, d_odo.y_m);
+  const double st = params_.noise_trans_floor_m + params_.noise_trans_per_m * dist;
+  const double sr = params_.noise_rot_floor_rad + params_.noise_rot_per_m * dist +
+                    params_.noise_rot_per_rad * std::abs(d_odo.th_rad);
+  const Eigen::Matrix3d Q = Eigen::Vector3d(st * st, st * st, sr * sr).asDiagonal();
+  prior_T_ = d_odo;
+  prior_info_s_ = params_.use_prior ? Eigen::Matrix3d((Sinv * Q * Sinv).inverse()) : Eigen::Matrix3d::Zero();
+  am_ = &prev_map_;
+  prepare_observations(fs, d_odo, true);
+  associate();
+  Pose2 d_est = d_odo;
+  Eigen::Matrix3d H;
+  double rms = 0.0;
+  int degenerate = 3;
+  const int matched = solve_pose(d_odo, d_est, H, rms, degenerate);
+  am_ = &map_;
+  const Pose2 corr = between(d_odo, d_est);
+  if (matched < params_.min_matches || degenerate >= 3 || std::hypot(corr.x_m, corr.y_m) > params_.max_correction_m ||
+      std::abs(corr.th_rad) > params_.max_correction_rad)
+    return;  // the odometry prediction stands
+  // The increment's covariance from the normal equations (scan and odometry prior), turned into
+  // the map frame, replaces the odometry's motion noise.
+  const Eigen::Matrix3d C_inc = S * info_s_.inverse() * S * params_.scan_to_scan_cov_scale;
+  const double c = std::cos(T_map_base_.th_rad), s = std::sin(T_map_base_.th_rad);
+  Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
+  R(0, 0) = c; R(0, 1) = -s; R(1, 0) = s; R(1, 1) = c;
+  Eigen::Matrix3d J = Eigen::Matrix3d::Identity();
+  J(0, 2) = -s * d_est.x_m - c * d_est.y_m;
+  J(1, 2) = c * d_est.x_m - s * d_est.y_m;
+  T_pred = T_map_base_ * d_est;
+  P_pred = J * P_ * J.transpose() + R * C_inc * R.transpose();
+}
+
+void Localizer::remember_scan(const FeatureSet& fs) {
+  Workspace& w = *ws_;
+  prev_map_.clear();
+  prev_valid_ = false;
+  for (int i = 0; i < std::min(fs.count, kMaxFeatures); ++i) {
+    const Feature& f = fs.items[static_cast<std::size_t>(i)];
+    if (f.curve.empty() || (f.last_point - f.first_point + 1) < params_.min_observed_points) continue;
+    if (f.kind == FeatureKind::kLine) {
+      const Vec2 a = params_.T_base_laser.transform(f.curve.front());
+      const Vec2 b = params_.T_base_laser.transform(f.curve.back());
+      if ((b - a).norm() < 1e-6) continue;
+      const Vec2 dir = (b - a).normalized();
+      const Vec2 nrm(-dir.y(), dir.x());
+      const double tol = std::max(3.0 * f.residual_rms_m, 0.03);
+      int m = 0;
+      for (int k = f.first_point; k <= f.last_point; ++k) {
+        const Vec2 p = params_.T_base_laser.transform(fs.points[static_cast<std::size_t>(k)]);
+        if (std::abs(nrm.dot(p - a)) < tol) w.inliers[static_cast<std::size_t>(m++)] = p;
+      }
+      if (m >= 2) prev_map_.add_line({w.inliers.data(), static_cast<std::size_t>(m)}, scan_count_);
+    } else {
+      const double len = f.length_m > 0.0 ? f.length_m : f.curve.length();
+      const double step = std::max(0.05, len / (kObsSamples - 1));
+      const int n = f.curve.sample_equal_arclength(step, {w.inliers.data(), static_cast<std::size_t>(kObsSamples)});
+      for (int k = 0; k < n; ++k)
+        w.map_points[static_cast<std::size_t>(k)] = params_.T_base_laser.transform(w.inliers[static_cast<std::size_t>(k)]);
+      if (n >= 2) prev_map_.add_curve({w.map_points.data(), static_cast<std::size_t>(n)}, scan_count_);
+    }
+  }
+  prev_valid_ = prev_map_.size() > 0;
 }
 
 void Localizer::prepare_observations(const FeatureSet& fs, const Pose2& T_map_base, bool reset_assoc) {
@@ -249,7 +336,7 @@ void Localizer::prepare_observations(const FeatureSet& fs, const Pose2& T_map_ba
 // Fig. 5 and 6 of the paper on the polylines of both curves.
 bool Localizer::concordance(Observation& o, int slot, Association& a) {
   const std::span<const Vec2> obs{o.samples.data(), static_cast<std::size_t>(o.sample_count)};
-  const std::span<const Vec2> mp = map_.polyline(slot);
+  const std::span<const Vec2> mp = am_->polyline(slot);
   const double len_o = polyline_length(obs);
   const double len_m = polyline_length(mp);
   if (len_o <= 0.0 || len_m <= 0.0) return false;
@@ -317,10 +404,10 @@ void Localizer::associate() {
     Observation& o = w.obs[static_cast<std::size_t>(oi)];
     o.assoc_count = 0;
     if (!o.usable) continue;
-    const int nc = map_.query_points({o.samples.data(), static_cast<std::size_t>(o.sample_count)}, dmin, cand);
+    const int nc = am_->query_points({o.samples.data(), static_cast<std::size_t>(o.sample_count)}, dmin, cand);
     for (int ci = 0; ci < nc; ++ci) {
       const int slot = cand[static_cast<std::size_t>(ci)];
-      const MapFeature& mf = map_.feature(slot);
+      const MapFeature& mf = am_->feature(slot);
       if (!mf.alive) continue;
       if (mf.bb_min.x() > o.hi.x() + dmin || mf.bb_max.x() < o.lo.x() - dmin || mf.bb_min.y() > o.hi.y() + dmin ||
           mf.bb_max.y() < o.lo.y() - dmin)
@@ -333,7 +420,7 @@ void Localizer::associate() {
           if ((o.ctrl[static_cast<std::size_t>(i)] - q).squaredNorm() < dmin * dmin) { crude = true; break; }
       // ... or, for a long map feature seen in part, observed points within d_min of its curve.
       if (!crude) {
-        const std::span<const Vec2> mp = map_.polyline(slot);
+        const std::span<const Vec2> mp = am_->polyline(slot);
         int near = 0;
         const int stride = std::max(1, o.sample_count / 8);
         for (int k = 0; k < o.sample_count && near < 3; k += stride)
@@ -417,7 +504,7 @@ int Localizer::solve_pose(const Pose2& T_pred, Pose2& T_est, Eigen::Matrix3d& H_
       best.distance_m = std::numeric_limits<double>::infinity();
       int best_a = -1;
       for (int ai = 0; ai < o.assoc_count; ++ai) {
-        const FeatureClosest cl = map_.closest(o.assoc[static_cast<std::size_t>(ai)].slot, pm, sp.seg[static_cast<std::size_t>(ai)]);
+        const FeatureClosest cl = am_->closest(o.assoc[static_cast<std::size_t>(ai)].slot, pm, sp.seg[static_cast<std::size_t>(ai)]);
         sp.seg[static_cast<std::size_t>(ai)] = cl.segment;
         if (cl.distance_m < best.distance_m) {
           best = cl;
@@ -433,7 +520,7 @@ int Localizer::solve_pose(const Pose2& T_pred, Pose2& T_est, Eigen::Matrix3d& H_
       sp.assoc = best_a;
       // Established map features anchor the pose; young ones (possibly clutter or placed while
       // drifting) count less.
-      const int obs_n = map_.feature(o.assoc[static_cast<std::size_t>(best_a)].slot).observations;
+      const int obs_n = am_->feature(o.assoc[static_cast<std::size_t>(best_a)].slot).observations;
       const double conf = static_cast<double>(obs_n) / (obs_n + params_.young_feature_observations);
       const double wgt_geo = (ar <= params_.huber_m ? 1.0 : params_.huber_m / ar) * sp.w_range;
       const double wgt = conf * wgt_geo;
@@ -531,6 +618,7 @@ LocalizationResult Localizer::run(const FeatureSet& fs, const Pose2& T_odom_base
       update_map(fs, T_map_base_, r);
       check_contradictions(fs, T_map_base_, r);
     }
+    if (params_.scan_to_scan) remember_scan(fs);
     push_record(r, fs.stamp_ns, T_odom_base);
     last_ = r;
     return r;
@@ -539,6 +627,7 @@ LocalizationResult Localizer::run(const FeatureSet& fs, const Pose2& T_odom_base
   Pose2 T_pred;
   Eigen::Matrix3d P_pred;
   predict(T_odom_base, T_pred, P_pred);
+  if (params_.scan_to_scan && prev_valid_) predict_scan_to_scan(fs, T_odom_base, T_pred, P_pred);
   T_odom_prev_ = T_odom_last_;
   T_odom_last_ = T_odom_base;
 
@@ -684,6 +773,7 @@ LocalizationResult Localizer::run(const FeatureSet& fs, const Pose2& T_odom_base
     update_map(fs, T_map_base_, r);
     check_contradictions(fs, T_map_base_, r);
   }
+  if (params_.scan_to_scan) remember_scan(fs);
   push_record(r, fs.stamp_ns, T_odom_base);
   last_ = r;
   return r;

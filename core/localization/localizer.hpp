@@ -80,6 +80,13 @@ struct LocalizerParams {
   double noise_trans_floor_m = 0.002;  // per scan, even standing still
   double noise_rot_floor_rad = 0.01;
 
+  // Scan-to-scan prediction: the increment since the last scan measured by matching this scan's
+  // features to the last scan's (seeded by the odometry) replaces the odometry increment in the
+  // prediction, with its covariance. For odometry that turns badly (the CARMEN logs).
+  bool scan_to_scan = false;
+  int scan_to_scan_capacity = 512;  // features kept of the last scan
+  double scan_to_scan_cov_scale = 1.0;  // the increment's covariance times this in the prediction
+
   // Online odometry calibration: the rotation scale and heading drift per metre, learnt by least
   // squares from well-constrained scans and applied to the prediction.
   bool calibrate_odometry = false;  // experimental: not yet validated on the tours
@@ -181,6 +188,9 @@ class Localizer {
 
   LocalizationResult run(const FeatureSet& fs, const Pose2& T_odom_base, const Pose2* known_pose);
   void predict(const Pose2& T_odom_base, Pose2& T_pred, Eigen::Matrix3d& P_pred) const;
+  void predict_scan_to_scan(const FeatureSet& fs, const Pose2& T_odom_base, Pose2& T_pred, Eigen::Matrix3d& P_pred);
+  void remember_scan(const FeatureSet& fs);
+  Pose2 odometry_increment(const Pose2& T_odom_base) const;
   void prepare_observations(const FeatureSet& fs, const Pose2& T_map_base, bool reset_assoc);
   void associate();
   bool concordance(Observation& o, int slot, Association& a);
@@ -196,6 +206,9 @@ class Localizer {
   int last_support_ = 0;        // solve_pose(): points within support_m at the last iteration
   FeatureExtractor extractor_;
   FeatureMap map_;
+  FeatureMap prev_map_;       // the last scan's features in its base frame (scan_to_scan)
+  FeatureMap* am_ = &map_;    // the map association and the pose solve work against
+  bool prev_valid_ = false;
   std::unique_ptr<FeatureSet> features_;
   std::unique_ptr<Workspace> ws_;
   const FeatureSet* current_fs_ = nullptr;

@@ -39,6 +39,9 @@ void read_section(TableReader& t, core::LocalizerParams& p) {
   t.get("range_weight_min", p.range_weight_min, 0.0, 100.0);
   t.get("range_weight_max", p.range_weight_max, 0.0, 100.0);
   t.get("support_m", p.support_m, 0.001, 1.0);
+  t.get("scan_to_scan", p.scan_to_scan);
+  t.get("scan_to_scan_capacity", p.scan_to_scan_capacity, 16, 4096);
+  t.get("scan_to_scan_cov_scale", p.scan_to_scan_cov_scale, 1e-3, 1e3);
   t.get("recheck_rotation_rad", p.recheck_rotation_rad, 0.0, 3.15);
   t.get("recheck_support_ratio", p.recheck_support_ratio, 0.0, 10.0);
   t.get("max_correction_m", p.max_correction_m, 0.0, 10.0);

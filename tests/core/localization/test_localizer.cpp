@@ -282,3 +282,34 @@ TEST_CASE("with the heading recheck on, a 5 degree odometry heading error is sti
   CHECK(rot_err(r.T_map_base, t1) < 0.003);
   CHECK(pos_err(r.T_map_base, t1) < 0.01);
 }
+
+TEST_CASE("with or without the scan-to-scan prediction a drive stays localized when the odometry turns badly", "[core][localization]") {
+  // Odometry whose heading increments are off by up to 6 degrees per scan (the CARMEN logs' turn
+  // errors, worse): with the increment measured against the last scan, the estimate follows.
+  for (const bool s2s : {false, true}) {
+    LocalizerParams lp;
+    lp.scan_to_scan = s2s;
+    Rig rig(kRoom, lp);
+    Pose2 truth{2.0, 3.0, 0.0};
+    Pose2 odo{};
+    rig.loc.reset(truth);
+    rig.step(truth, odo);
+    std::mt19937 rng(11);
+    std::uniform_real_distribution<double> jitter(-0.1, 0.1);
+    double max_rot = 0.0, sum_rot = 0.0;
+    int n = 0;
+    for (int k = 0; k < 60; ++k) {
+      const Pose2 motion{0.04, 0.0, k < 30 ? 0.08 : -0.08};
+      truth = truth * motion;
+      odo = odo * Pose2{motion.x_m, 0.0, motion.th_rad + jitter(rng)};
+      const auto r = rig.step(truth, odo);
+      REQUIRE(r.status == LocStatus::kLocalized);
+      max_rot = std::max(max_rot, rot_err(r.T_map_base, truth));
+      sum_rot += rot_err(r.T_map_base, truth);
+      ++n;
+    }
+    INFO("scan_to_scan " << s2s << ": max heading error " << max_rot << " rad, mean " << sum_rot / n);
+    CHECK(max_rot < 0.01);
+    if (s2s) CHECK(rig.loc.map().size() > 3);
+  }
+}
