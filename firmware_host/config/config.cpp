@@ -24,6 +24,7 @@ SplamConfig read_all(const toml::table& doc, const std::string& name) {
   read_into(root, "rt", c.rt);
   read_into(root, "scip", c.scip);
   read_into(root, "serial", c.serial);
+  read_into(root, "sim", c.sim);
   root.finish();  // every key of every section was read by someone
   return c;
 }

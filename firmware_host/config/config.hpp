@@ -16,6 +16,7 @@
 #include "drivers/serial/serial_config.hpp"
 #include "firmware_host/config/toml_reader.hpp"
 #include "firmware_host/io/carmen_log.hpp"
+#include "hil_mocks/sim/sim_config.hpp"
 #include "rt/log_config.hpp"
 #include "rt/rt_config.hpp"
 
@@ -31,6 +32,7 @@ struct SplamConfig {
   rt::RtConfig rt;                // [rt]
   drivers::scip::UrgConfig scip;  // [scip] (device/baud/reconnect from [serial.scip])
   drivers::SerialConfig serial;   // [serial]
+  hil::sim::SimConfig sim;        // [sim] (the simulated robot: config/sim.toml)
 };
 
 void read_section(TableReader& t, drivers::arcos::ArcosParams& out);  // section_arcos.cpp
@@ -42,6 +44,7 @@ void read_section(TableReader& t, core::MapParams& out);        // section_map.c
 void read_section(TableReader& t, rt::RtConfig& out);           // section_rt.cpp
 void read_section(TableReader& t, drivers::scip::UrgConfig& out);  // section_scip.cpp
 void read_section(TableReader& t, drivers::SerialConfig& out);  // section_serial.cpp
+void read_section(TableReader& t, hil::sim::SimConfig& out);    // section_sim.cpp
 
 /// The ARCOS driver's parameters: [arcos] plus the device of [serial.arcos].
 drivers::arcos::ArcosParams arcos_params(const SplamConfig& c);  // section_arcos.cpp

@@ -104,6 +104,17 @@ void UrgSimulator::scan(const Pose2& T_world_laser, std::int64_t stamp_ns, core:
   }
 }
 
+SimParams sim_params(const SimConfig& sim, const core::FeatureParams& features, const core::LocalizerParams& localizer,
+                     const core::MapParams& map, std::uint32_t seed) {
+  SimParams p;
+  p.odometry = sim.odometry;
+  p.features = features;
+  p.localizer = localizer;
+  p.map = map;
+  p.seed = seed;
+  return p;
+}
+
 std::unique_ptr<core::Localizer> make_localizer(const SimParams& params) {
   return std::make_unique<core::Localizer>(params.features, params.localizer, params.map);
 }

@@ -16,22 +16,11 @@
 #include "core/localization/localizer.hpp"
 #include "core/map/feature_map.hpp"
 #include "core/scan/laser_scan.hpp"
+#include "hil_mocks/sim/sim_config.hpp"
 #include "hil_mocks/world/tour.hpp"
 #include "hil_mocks/world/world.hpp"
 
 namespace splam::hil::sim {
-
-/// Odometry error (the issue: at least 2% of distance and 1 deg per metre in heading, systematic
-/// plus random). Odometry reports ds * (1 + scale_error) + noise and turns dth + heading_bias * ds
-/// (+ dth * rot_scale_error) + noise.
-struct OdometryErrorParams {
-  double scale_error = 0.02;                   // systematic, fraction of distance
-  double heading_bias_rad_per_m = 0.0174533;   // systematic, 1 deg per metre
-  double rot_scale_error = 0.01;               // systematic, fraction of the turn
-  double trans_noise_m_per_sqrt_m = 0.01;      // random
-  double rot_noise_rad_per_sqrt_m = 0.0087;    // random, 0.5 deg per sqrt(metre)
-  double rot_noise_rad_per_sqrt_rad = 0.01;    // random, turning in place
-};
 
 /// The URG-04LX as the harness sees it: steps 44..725 of 1024 per turn, 1% range noise.
 struct UrgParams {
@@ -139,6 +128,11 @@ class UrgSimulator {
   std::mt19937 rng_;
   std::normal_distribution<double> gauss_{0.0, 1.0};
 };
+
+/// The harness's parameters from a config's sections (config/sim.toml: [sim], [features],
+/// [localization], [map]); the rest (URG-04LX, follower, steps) keeps the built-in values.
+SimParams sim_params(const SimConfig& sim, const core::FeatureParams& features, const core::LocalizerParams& localizer,
+                     const core::MapParams& map, std::uint32_t seed = 1);
 
 /// A localizer with the harness's parameters (laser mounted at the base centre).
 std::unique_ptr<core::Localizer> make_localizer(const SimParams& params);

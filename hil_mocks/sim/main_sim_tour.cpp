@@ -1,7 +1,9 @@
 // sim-tour: drives the simulated P3DX through a tour in lockstep with the core localizer (no
 // drivers) and writes the run outputs (summary.json in "sim" mode, trajectory.csv with the truth,
-// map.json, map.svg with the true walls and path, map.pgm/map.yaml, events.log).
-//   sim-tour --tour NAME|FILE --out DIR [--seed N]
+// map.json, map.svg with the true walls and path, map.pgm/map.yaml, events.log). The simulated
+// robot's odometry error and the localizer's settings come from the config (default: sim.toml of
+// the config folder).
+//   sim-tour --tour NAME|FILE --out DIR [--seed N] [--config FILE]
 #include <charconv>
 #include <chrono>
 #include <cstdio>
@@ -9,6 +11,7 @@
 #include <string>
 
 #include "firmware_host/common/paths.hpp"
+#include "firmware_host/config/config.hpp"
 #include "firmware_host/io/map_export.hpp"
 #include "firmware_host/io/run_outputs.hpp"
 #include "hil_mocks/sim/lockstep.hpp"
@@ -20,7 +23,7 @@ namespace fs = std::filesystem;
 using namespace splam;
 
 int main(int argc, char** argv) {
-  std::string tour_arg, out_arg;
+  std::string tour_arg, out_arg, config_arg;
   std::uint32_t seed = 1;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -28,6 +31,8 @@ int main(int argc, char** argv) {
       tour_arg = argv[++i];
     } else if (a == "--out" && i + 1 < argc) {
       out_arg = argv[++i];
+    } else if (a == "--config" && i + 1 < argc) {
+      config_arg = argv[++i];
     } else if (a == "--seed" && i + 1 < argc) {
       const std::string v = argv[++i];
       if (std::from_chars(v.data(), v.data() + v.size(), seed).ec != std::errc()) {
@@ -35,8 +40,10 @@ int main(int argc, char** argv) {
         return 2;
       }
     } else if (a == "--help" || a == "-h") {
-      std::puts("usage: sim-tour --tour NAME|FILE --out DIR [--seed N]\n"
-                "  NAME is a tour of the config folder (config/tours/NAME.json), e.g. corridors-tour");
+      std::puts("usage: sim-tour --tour NAME|FILE --out DIR [--seed N] [--config FILE]\n"
+                "  NAME is a tour of the config folder (config/tours/NAME.json), e.g. corridors-tour\n"
+                "  FILE: the simulated robot's config (default sim.toml of the config folder): odometry\n"
+                "  error from [sim.odometry], the localizer from [features], [localization] and [map]");
       return 0;
     } else {
       std::fprintf(stderr, "sim-tour: unknown argument '%s' (see --help)\n", a.c_str());
@@ -53,8 +60,10 @@ int main(int argc, char** argv) {
     const hil::Tour tour = hil::load_tour_file(tour_path);
     const fs::path world_path = host::config_path("worlds/" + tour.world + ".json");
     const hil::World world = hil::World::load_file(world_path);
-    hil::sim::SimParams params;
-    params.seed = seed;
+    const fs::path config_file = config_arg.empty() ? host::config_path("sim.toml") : fs::path(config_arg);
+    const host::SplamConfig config = host::load_config(config_file);
+    const hil::sim::SimParams params =
+        hil::sim::sim_params(config.sim, config.features, config.localization, config.map, seed);
     auto loc = hil::sim::make_localizer(params);
     const hil::sim::SimResult r = hil::sim::run_tour(world, tour, params, *loc);
 
@@ -64,7 +73,8 @@ int main(int argc, char** argv) {
     {
       host::io::EventLog events;
       if (!events.open(out / "events.log", err)) throw std::runtime_error(err);
-      events.event(0.0, "started sim tour " + tour_path.string() + " in " + world_path.string());
+      events.event(0.0, "started sim tour " + tour_path.string() + " in " + world_path.string() + " with " +
+                            config_file.string() + ", seed " + std::to_string(seed));
       if (r.collided) events.event(r.samples.empty() ? 0.0 : r.samples.back().t_s, "collision with a wall");
       events.event(r.samples.empty() ? 0.0 : r.samples.back().t_s,
                    r.tour_finished ? "tour finished" : "tour not finished (time limit)");
@@ -125,6 +135,7 @@ int main(int argc, char** argv) {
       s.extra["relocalization_s"] = nlohmann::json::array();
       s.extra["prediction_only_scans"] = r.prediction_only;
       s.extra["seed"] = seed;
+      s.extra["config"] = config_file.string();
       s.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
       if (!host::io::write_summary_json(out / "summary.json", s, err)) throw std::runtime_error(err);
     }

@@ -6,6 +6,7 @@
 #include <catch2/catch.hpp>
 #include <filesystem>
 
+#include "firmware_host/config/config.hpp"
 #include "hil_mocks/sim/lockstep.hpp"
 #include "hil_mocks/world/tour.hpp"
 #include "hil_mocks/world/world.hpp"
@@ -29,7 +30,14 @@ TourRun run_config_tour(const std::string& tour_name) {
   const fs::path world_path = splam::test::source_dir() / "config" / "worlds" / (tour.world + ".json");
   if (!fs::exists(world_path)) splam::test::skip_test("no world " + world_path.string());
   const World world = World::load_file(world_path);
-  SimParams params;
+  // The simulated robot of config/sim.toml: its odometry error and its localizer settings.
+  const auto config = splam::host::load_config(splam::test::source_dir() / "config" / "sim.toml");
+  const SimParams params = sim_params(config.sim, config.features, config.localization, config.map);
+  // The floor on the odometry error: 2 % of distance and 1 degree per metre, systematic.
+  REQUIRE(params.odometry.scale_error >= 0.02);
+  REQUIRE(params.odometry.heading_bias_rad_per_m >= 0.0174);
+  REQUIRE(params.odometry.trans_noise_m_per_sqrt_m > 0.0);
+  REQUIRE(params.odometry.rot_noise_rad_per_sqrt_m > 0.0);
   auto loc = make_localizer(params);
   TourRun run;
   run.tour_length_m = tour.length_m();

@@ -1,0 +1,21 @@
+// [sim]: the simulated robot's own settings (hil_mocks/sim/sim_config.hpp), read only from
+// config/sim.toml in practice; every key optional. [sim.odometry] is the odometry error of the
+// lockstep harness: systematic (scale_error, heading_bias_rad_per_m, rot_scale_error) plus random
+// (the *_noise_* keys, standard deviations growing with the square root of distance or turn).
+#include "firmware_host/config/config.hpp"
+#include "hil_mocks/sim/sim_config.hpp"
+
+namespace splam::host {
+
+void read_section(TableReader& t, hil::sim::SimConfig& c) {
+  TableReader o = t.sub("odometry");
+  hil::sim::OdometryErrorParams& p = c.odometry;
+  o.get("scale_error", p.scale_error, -0.5, 0.5);
+  o.get("heading_bias_rad_per_m", p.heading_bias_rad_per_m, -0.5, 0.5);
+  o.get("rot_scale_error", p.rot_scale_error, -0.5, 0.5);
+  o.get("trans_noise_m_per_sqrt_m", p.trans_noise_m_per_sqrt_m, 0.0, 1.0);
+  o.get("rot_noise_rad_per_sqrt_m", p.rot_noise_rad_per_sqrt_m, 0.0, 1.0);
+  o.get("rot_noise_rad_per_sqrt_rad", p.rot_noise_rad_per_sqrt_rad, 0.0, 1.0);
+}
+
+}  // namespace splam::host
