@@ -108,6 +108,8 @@ void Localizer::reset(const Pose2& T_map_base_initial) {
   rot_scale_ = 1.0;
   rot_per_m_ = 0.0;
   cal_aa_ = cal_am_ = cal_mm_ = cal_ay_ = cal_my_ = 0.0;
+  trans_scale_ = 1.0;
+  scal_uu_ = scal_uv_ = 0.0;
   initialized_ = false;
   consecutive_fallbacks_ = 0;
   quality_ = 1.0;
@@ -187,6 +189,9 @@ LocalizationResult Localizer::process_features(const FeatureSet& features, const
 
 void Localizer::predict(const Pose2& T_odom_base, Pose2& T_pred, Eigen::Matrix3d& P_pred) const {
   Pose2 d = between(T_odom_last_, T_odom_base);
+  // Distance scale learnt while localized (1 unless calibrate_odometry_scale).
+  d.x_m *= trans_scale_;
+  d.y_m *= trans_scale_;
   // Systematic odometry error learnt while localized (rotation scale, heading drift per metre).
   d.th_rad = d.th_rad * rot_scale_ + rot_per_m_ * std::hypot(d.x_m, d.y_m);
   T_pred = T_map_base_ * d;
@@ -584,6 +589,8 @@ LocalizationResult Localizer::run(const FeatureSet& fs, const Pose2& T_odom_base
         rot_per_m_ = std::clamp((A11 * b2 - A12 * b1) / det, -0.05, 0.05);
       }
     }
+    if (params_.calibrate_odometry_scale && degenerate == 0)
+      update_scale_calibration(between(T_odom_prev_, T_odom_base), between(T_map_base_, T_est), H);
     T_map_base_ = T_est;
     // Covariance: the inverse of the information of the last solve (scan + prediction).
     const double L = params_.rotation_scale_m;
@@ -636,6 +643,24 @@ LocalizationResult Localizer::run(const FeatureSet& fs, const Pose2& T_odom_base
   push_record(r, fs.stamp_ns, T_odom_base);
   last_ = r;
   return r;
+}
+
+void Localizer::update_scale_calibration(const Pose2& d_odo, const Pose2& d_est, const Eigen::Matrix3d& H) {
+  // Only scans that constrain the direction of travel teach the scale: elsewhere the estimate
+  // follows the (scaled) prediction and would only confirm the current scale.
+  const double step = std::hypot(d_odo.x_m, d_odo.y_m);
+  if (step < 1e-4) return;
+  const double c = std::cos(T_map_base_.th_rad), s = std::sin(T_map_base_.th_rad);
+  const Eigen::Vector2d u((c * d_odo.x_m - s * d_odo.y_m) / step, (s * d_odo.x_m + c * d_odo.y_m) / step);
+  if (u.dot(H.topLeftCorner<2, 2>() * u) < params_.scale_calibration_min_info) return;
+  // Least squares of the estimated step on the odometry step (d_est = s d_odo, translations),
+  // with exponential forgetting and a prior toward s = 1.
+  const double k = params_.scale_calibration_forgetting;
+  scal_uu_ = k * scal_uu_ + d_odo.x_m * d_odo.x_m + d_odo.y_m * d_odo.y_m;
+  scal_uv_ = k * scal_uv_ + d_odo.x_m * d_est.x_m + d_odo.y_m * d_est.y_m;
+  const double reg = params_.scale_calibration_regularization_m2;
+  const double m = params_.scale_calibration_max;
+  trans_scale_ = std::clamp((scal_uv_ + reg) / (scal_uu_ + reg), 1.0 - m, 1.0 + m);
 }
 
 void Localizer::remember_recent(int slot) {

@@ -78,6 +78,15 @@ struct LocalizerParams {
   bool calibrate_odometry = false;  // experimental: not yet validated on the tours
   double calibration_forgetting = 0.998;   // per scan
   double calibration_regularization = 0.05;  // rad^2 / m^2 of prior toward no correction
+  // Online calibration of the odometry's distance scale (wheel radius error), learnt the same way
+  // from well-constrained scans: without it a direction the scans leave unconstrained (along a
+  // corridor) drifts with the whole scale error. Off by default (behaviour unchanged).
+  bool calibrate_odometry_scale = false;
+  double scale_calibration_forgetting = 0.998;  // per scan
+  double scale_calibration_regularization_m2 = 0.5;  // m^2 of travel worth of prior toward scale 1
+  double scale_calibration_max = 0.1;           // the learnt scale stays within 1 +- this
+  double scale_calibration_min_info = 50.0;     // normal-matrix information (points) along the
+                                                // step below which a scan does not teach the scale
 
   // Quality.
   double quality_sigma_m = 0.03;     // residual RMS at which quality halves
@@ -160,6 +169,8 @@ class Localizer {
   /// The learnt odometry correction: rotation scale and heading drift (rad per metre).
   double odometry_rotation_scale() const { return rot_scale_; }
   double odometry_rotation_per_m() const { return rot_per_m_; }
+  /// The learnt odometry distance scale (calibrate_odometry_scale; 1 otherwise).
+  double odometry_translation_scale() const { return trans_scale_; }
   /// The map slot an observed feature (index into last_features() or the FeatureSet given) was
   /// associated with in the last scan (its primary association), or -1.
   int associated_slot(int feature_index) const;
@@ -183,6 +194,7 @@ class Localizer {
   void merge_around(int slot, LocalizationResult& r);
   void remember_recent(int slot);
   void push_record(const LocalizationResult& r, std::int64_t stamp_ns, const Pose2& T_odom_base);
+  void update_scale_calibration(const Pose2& d_odo, const Pose2& d_est, const Eigen::Matrix3d& H);
 
   LocalizerParams params_;
   FeatureExtractor extractor_;
@@ -197,6 +209,7 @@ class Localizer {
   Pose2 T_odom_prev_{};
   double rot_scale_ = 1.0, rot_per_m_ = 0.0;
   double cal_aa_ = 0.0, cal_am_ = 0.0, cal_mm_ = 0.0, cal_ay_ = 0.0, cal_my_ = 0.0;
+  double trans_scale_ = 1.0, scal_uu_ = 0.0, scal_uv_ = 0.0;
   Pose2 prior_T_{};
   Eigen::Matrix3d prior_info_s_ = Eigen::Matrix3d::Zero();  // scaled variables (x, y, L th)
   Eigen::Matrix3d info_s_ = Eigen::Matrix3d::Identity();

@@ -43,6 +43,15 @@ void read_section(TableReader& t, core::LocalizerParams& p) {
   t.get("noise_trans_floor_m", p.noise_trans_floor_m, 0.0, 1.0);
   t.get("noise_rot_floor_rad", p.noise_rot_floor_rad, 0.0, 1.0);
 
+  t.get("calibrate_odometry", p.calibrate_odometry);
+  t.get("calibration_forgetting", p.calibration_forgetting, 0.0, 1.0);
+  t.get("calibration_regularization", p.calibration_regularization, 0.0, 1e6);
+  t.get("calibrate_odometry_scale", p.calibrate_odometry_scale);
+  t.get("scale_calibration_forgetting", p.scale_calibration_forgetting, 0.0, 1.0);
+  t.get("scale_calibration_regularization_m2", p.scale_calibration_regularization_m2, 0.0, 1e6);
+  t.get("scale_calibration_max", p.scale_calibration_max, 0.0, 0.5);
+  t.get("scale_calibration_min_info", p.scale_calibration_min_info, 0.0, 1e9);
+
   t.get("quality_sigma_m", p.quality_sigma_m, 0.001, 1.0);
   t.get("fallback_quality_decay", p.fallback_quality_decay, 0.0, 1.0);
 

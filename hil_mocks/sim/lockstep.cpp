@@ -158,6 +158,9 @@ SimResult run_tour(const World& world, const Tour& tour, const SimParams& params
       s.heading_err_rad = std::abs(core::wrap_angle(r.T_map_base.th_rad - truth.th_rad));
       s.odom_pos_err_m = (odom.translation() - truth.translation()).norm();
       s.matched = r.matched;
+      s.matched_points = r.matched_points;
+      s.degenerate_dims = r.degenerate_dims;
+      s.residual_rms_m = r.residual_rms_m;
       s.quality = r.quality;
       s.status = r.status;
       s.latency_us = std::chrono::duration<double, std::micro>(t1 - t0).count();
@@ -188,6 +191,7 @@ SimResult run_tour(const World& world, const Tour& tour, const SimParams& params
     res.final_heading_err_deg = res.samples.back().heading_err_rad * 180.0 / std::numbers::pi;
   }
   res.features = localizer.map().size();
+  res.odometry_scale = localizer.odometry_translation_scale();
   return res;
 }
 

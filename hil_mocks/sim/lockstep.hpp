@@ -63,6 +63,9 @@ struct SimSample {
   double pos_err_m = 0.0, heading_err_rad = 0.0;
   double odom_pos_err_m = 0.0;
   int matched = 0;
+  int matched_points = 0;
+  int degenerate_dims = 0;
+  double residual_rms_m = 0.0;
   double quality = 0.0;
   core::LocStatus status = core::LocStatus::kInitialized;
   double latency_us = 0.0;
@@ -79,6 +82,7 @@ struct SimResult {
   std::uint64_t prediction_only = 0;
   std::uint64_t allocations_in_localizer = 0;  // heap allocations inside process() calls
   int features = 0;
+  double odometry_scale = 1.0;  // the localizer's learnt distance scale at the end
 };
 
 /// A simulated P3DX: true pose, odometry with error. Deterministic from its seed.

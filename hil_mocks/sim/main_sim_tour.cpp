@@ -23,7 +23,7 @@ namespace fs = std::filesystem;
 using namespace splam;
 
 int main(int argc, char** argv) {
-  std::string tour_arg, out_arg, config_arg;
+  std::string tour_arg, out_arg, config_arg, scan_log_arg;
   std::uint32_t seed = 1;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -31,6 +31,8 @@ int main(int argc, char** argv) {
       tour_arg = argv[++i];
     } else if (a == "--out" && i + 1 < argc) {
       out_arg = argv[++i];
+    } else if (a == "--scan-log" && i + 1 < argc) {
+      scan_log_arg = argv[++i];
     } else if (a == "--config" && i + 1 < argc) {
       config_arg = argv[++i];
     } else if (a == "--seed" && i + 1 < argc) {
@@ -40,10 +42,11 @@ int main(int argc, char** argv) {
         return 2;
       }
     } else if (a == "--help" || a == "-h") {
-      std::puts("usage: sim-tour --tour NAME|FILE --out DIR [--seed N] [--config FILE]\n"
+      std::puts("usage: sim-tour --tour NAME|FILE --out DIR [--seed N] [--config FILE] [--scan-log FILE]\n"
                 "  NAME is a tour of the config folder (config/tours/NAME.json), e.g. corridors-tour\n"
                 "  FILE: the simulated robot's config (default sim.toml of the config folder): odometry\n"
-                "  error from [sim.odometry], the localizer from [features], [localization] and [map]");
+                "  error from [sim.odometry], the localizer from [features], [localization] and [map]\n"
+                "  --scan-log FILE: one CSV line per scan with the errors and the localizer's figures");
       return 0;
     } else {
       std::fprintf(stderr, "sim-tour: unknown argument '%s' (see --help)\n", a.c_str());
@@ -69,6 +72,19 @@ int main(int argc, char** argv) {
 
     const fs::path out = out_arg;
     fs::create_directories(out);
+    if (!scan_log_arg.empty()) {
+      // Per-scan diagnostics beside the contract's outputs (errors against the truth, the solve).
+      std::FILE* f = std::fopen(scan_log_arg.c_str(), "w");
+      if (f == nullptr) throw std::runtime_error("cannot write " + scan_log_arg);
+      std::fputs("t_s,distance_m,true_x,true_y,true_th,pos_err_m,heading_err_deg,matched,matched_points,"
+                 "degenerate_dims,residual_rms_m,quality,status\n", f);
+      for (const auto& s : r.samples)
+        std::fprintf(f, "%.2f,%.3f,%.3f,%.3f,%.4f,%.4f,%.3f,%d,%d,%d,%.4f,%.3f,%s\n", s.t_s, s.distance_m, s.truth.x_m,
+                     s.truth.y_m, s.truth.th_rad, s.pos_err_m, s.heading_err_rad * 180.0 / 3.14159265358979,
+                     s.matched, s.matched_points, s.degenerate_dims, s.residual_rms_m, s.quality,
+                     core::loc_status_name(s.status));
+      std::fclose(f);
+    }
     std::string err;
     {
       host::io::EventLog events;
@@ -140,10 +156,10 @@ int main(int argc, char** argv) {
       if (!host::io::write_summary_json(out / "summary.json", s, err)) throw std::runtime_error(err);
     }
     std::printf("%s: distance_m %.1f scans %zu ate_rmse_m %.4f odom_ate_rmse_m %.3f max_pos_err_m %.3f "
-                "max_heading_err_deg %.2f final_pos_err_m %.3f prediction_only %llu features %d%s\n",
+                "max_heading_err_deg %.2f final_pos_err_m %.3f prediction_only %llu features %d odometry_scale %.4f%s\n",
                 tour_path.filename().c_str(), r.distance_m, r.samples.size(), r.ate_rmse_m, r.odom_ate_rmse_m,
                 r.max_pos_err_m, r.max_heading_err_deg, r.final_pos_err_m,
-                static_cast<unsigned long long>(r.prediction_only), r.features, r.collided ? " COLLIDED" : "");
+                static_cast<unsigned long long>(r.prediction_only), r.features, r.odometry_scale, r.collided ? " COLLIDED" : "");
     return r.tour_finished && !r.collided ? 0 : 1;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "sim-tour: %s\n", e.what());

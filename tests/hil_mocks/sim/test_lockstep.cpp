@@ -133,3 +133,28 @@ TEST_CASE("sim lockstep run in a box room: no collision, bounded error, no alloc
                              << " deg, prediction-only scans " << r.prediction_only << " of " << r.samples.size());
   if (splam::rt::alloc_hook_installed()) CHECK(r.allocations_in_localizer == 0);
 }
+
+TEST_CASE("sim localizer learns the odometry distance scale where the scans constrain the travel", "[sim]") {
+  const World world = World::load_string(kBoxWorld, "box.json");
+  // Three times round the box: every leg runs toward a wall within the URG's range.
+  const Tour tour = load_tour_string(R"({"world": "box", "waypoints": [[-3.5, -1.5], [3.5, -1.5], [3.5, 0], [-3.5, 0],
+      [-3.5, -1.5], [3.5, -1.5], [3.5, 0], [-3.5, 0], [-3.5, -1.5], [3.5, -1.5], [3.5, 0], [-3.5, 0], [-3.5, -1.5]]})",
+                                     "box-tour.json");
+  SimParams params;
+  params.odometry.scale_error = 0.03;  // odometry reports 3 % too much
+  SECTION("off: the scale stays 1") {
+    auto loc = make_localizer(params);
+    const SimResult r = run_tour(world, tour, params, *loc);
+    CHECK(r.odometry_scale == 1.0);
+  }
+  SECTION("on: the scale moves most of the way to 1 / 1.03") {
+    params.localizer.calibrate_odometry_scale = true;
+    auto loc = make_localizer(params);
+    const SimResult r = run_tour(world, tour, params, *loc);
+    WARN("learnt odometry scale " << r.odometry_scale << " (exact 1 / 1.03 = " << 1.0 / 1.03 << ")");
+    CHECK(r.tour_finished);
+    CHECK(r.odometry_scale < 0.985);
+    CHECK(r.odometry_scale > 0.96);
+    if (splam::rt::alloc_hook_installed()) CHECK(r.allocations_in_localizer == 0);
+  }
+}

@@ -1,8 +1,11 @@
 // The simulation figures: out-and-back tours of corridors and rotunda (ATE RMSE <= 5 cm,
 // heading error <= 1.5 deg at every scan) and the main loop of corridors (position error where
-// the loop closes <= 1% of the distance), with the harness's odometry error (>= 2% of distance
-// and 1 deg per metre, systematic plus random). The out-and-back tours are hidden ("[.limits]",
-// not registered with ctest) until the localizer meets them: `build/tests/test_sim "[limits]"`.
+// the loop closes <= 1% of the distance), with the odometry error and the localizer settings of
+// config/sim.toml (>= 2% of distance and 1 deg per metre, systematic plus random). The tours'
+// coverage (within 3 m of 80% of the reachable area) is checked by tests/hil_mocks/world. The
+// out-and-back tours are hidden ("[.limits]", not registered with ctest) until the localizer meets
+// them: `build/tests/test_hil_mocks_sim "[limits]"` (seed 1: corridors 0.061 m / 1.26 deg,
+// rotunda lost in the round room and the ring, 2.8 m / 19 deg).
 #include <catch2/catch.hpp>
 #include <filesystem>
 
