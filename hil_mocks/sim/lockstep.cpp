@@ -192,6 +192,8 @@ SimResult run_tour(const World& world, const Tour& tour, const SimParams& params
   }
   res.features = localizer.map().size();
   res.odometry_scale = localizer.odometry_translation_scale();
+  res.odometry_rotation_scale = localizer.odometry_rotation_scale();
+  res.odometry_rotation_per_m = localizer.odometry_rotation_per_m();
   return res;
 }
 

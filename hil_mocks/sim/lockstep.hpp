@@ -83,6 +83,7 @@ struct SimResult {
   std::uint64_t allocations_in_localizer = 0;  // heap allocations inside process() calls
   int features = 0;
   double odometry_scale = 1.0;  // the localizer's learnt distance scale at the end
+  double odometry_rotation_scale = 1.0, odometry_rotation_per_m = 0.0;  // and rotation correction
 };
 
 /// A simulated P3DX: true pose, odometry with error. Deterministic from its seed.

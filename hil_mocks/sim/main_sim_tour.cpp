@@ -156,10 +156,10 @@ int main(int argc, char** argv) {
       if (!host::io::write_summary_json(out / "summary.json", s, err)) throw std::runtime_error(err);
     }
     std::printf("%s: distance_m %.1f scans %zu ate_rmse_m %.4f odom_ate_rmse_m %.3f max_pos_err_m %.3f "
-                "max_heading_err_deg %.2f final_pos_err_m %.3f prediction_only %llu features %d odometry_scale %.4f%s\n",
+                "max_heading_err_deg %.2f final_pos_err_m %.3f prediction_only %llu features %d odometry_scale %.4f rotation_scale %.4f rotation_per_m %.4f%s\n",
                 tour_path.filename().c_str(), r.distance_m, r.samples.size(), r.ate_rmse_m, r.odom_ate_rmse_m,
                 r.max_pos_err_m, r.max_heading_err_deg, r.final_pos_err_m,
-                static_cast<unsigned long long>(r.prediction_only), r.features, r.odometry_scale, r.collided ? " COLLIDED" : "");
+                static_cast<unsigned long long>(r.prediction_only), r.features, r.odometry_scale, r.odometry_rotation_scale, r.odometry_rotation_per_m, r.collided ? " COLLIDED" : "");
     return r.tour_finished && !r.collided ? 0 : 1;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "sim-tour: %s\n", e.what());
