@@ -104,6 +104,17 @@ void UrgSimulator::scan(const Pose2& T_world_laser, std::int64_t stamp_ns, core:
   }
 }
 
+SimParams sim_params(const SimConfig& sim, const core::FeatureParams& features, const core::LocalizerParams& localizer,
+                     const core::MapParams& map, std::uint32_t seed) {
+  SimParams p;
+  p.odometry = sim.odometry;
+  p.features = features;
+  p.localizer = localizer;
+  p.map = map;
+  p.seed = seed;
+  return p;
+}
+
 std::unique_ptr<core::Localizer> make_localizer(const SimParams& params) {
   return std::make_unique<core::Localizer>(params.features, params.localizer, params.map);
 }
@@ -147,6 +158,9 @@ SimResult run_tour(const World& world, const Tour& tour, const SimParams& params
       s.heading_err_rad = std::abs(core::wrap_angle(r.T_map_base.th_rad - truth.th_rad));
       s.odom_pos_err_m = (odom.translation() - truth.translation()).norm();
       s.matched = r.matched;
+      s.matched_points = r.matched_points;
+      s.degenerate_dims = r.degenerate_dims;
+      s.residual_rms_m = r.residual_rms_m;
       s.quality = r.quality;
       s.status = r.status;
       s.latency_us = std::chrono::duration<double, std::micro>(t1 - t0).count();
@@ -177,6 +191,9 @@ SimResult run_tour(const World& world, const Tour& tour, const SimParams& params
     res.final_heading_err_deg = res.samples.back().heading_err_rad * 180.0 / std::numbers::pi;
   }
   res.features = localizer.map().size();
+  res.odometry_scale = localizer.odometry_translation_scale();
+  res.odometry_rotation_scale = localizer.odometry_rotation_scale();
+  res.odometry_rotation_per_m = localizer.odometry_rotation_per_m();
   return res;
 }
 
