@@ -257,7 +257,10 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
   // curve does not fit (the caller falls back to lines).
   // One curve over points b..e (within the run of pieces piece_first..piece_last) into f; false
   // when it does not fit. wants_split: it would need more control points than it may have.
-  auto fit_curve_range = [&](int b, int e, int piece_first, int piece_last, Feature& f, bool& wants_split) {
+  // may_split: the caller splits the range when wants_split comes back true, so the rest of the
+  // work (LMedS passes, residuals over every point) would be thrown away: skipped.
+  auto fit_curve_range = [&](int b, int e, int piece_first, int piece_last, Feature& f, bool& wants_split,
+                             bool may_split) {
     wants_split = false;
     const int m = e - b + 1;
     if (m < std::max(P.min_points, 4 * P.curve_min_points_per_control)) return false;
@@ -285,6 +288,7 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
     if (!res.ok || curve.degree() != 3) return false;
     const int ctrl_cap = std::min(kMaxControlPoints, mf / std::max(1, P.curve_min_points_per_control));
     if (curve.control_count() >= ctrl_cap && res.rms_m > fp.target_rms_m) wants_split = true;
+    if (wants_split && may_split) return false;
     double robust_sigma = sig;
     for (int it = 0; it < P.curve_lmeds_iterations; ++it) {
       for (int k = 0; k < mf; ++k) {
@@ -373,11 +377,12 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
       const auto [b, e] = todo[--n_todo];
       bool split = false;
       Feature f;
-      const bool ok = fit_curve_range(b, e, piece_first, piece_last, f, split);
       const int mid = b + (e - b) / 2;
-      const bool can_split = split && n_done + n_todo + 2 <= kMaxCurveParts &&
+      const bool may_split = n_done + n_todo + 2 <= kMaxCurveParts &&
                              mid - b + 1 >= 4 * P.curve_min_points_per_control &&
                              e - mid >= 4 * P.curve_min_points_per_control;
+      const bool ok = fit_curve_range(b, e, piece_first, piece_last, f, split, may_split);
+      const bool can_split = split && may_split;
       if (can_split) {
         todo[n_todo++] = {mid + 1, e};  // the later half pops second: parts stay in beam order
         todo[n_todo++] = {b, mid};
