@@ -175,8 +175,9 @@ TEST_CASE("CARMEN log of the FR clinic", "[features][shared]") {
   // KNOWN GAP: coverage 0.753 here (0.759 over 60 scans of the whole log), below the 0.80.
   // The clinic's halls are large and sparse: many valid beams within 8 m fall on things only one
   // or two 1 deg beams wide (min_points 2 would give 0.897; such 2-point "lines" say nothing), and
-  // the 3 cm cap removes features holding 4.9% of the beams (cap off: 0.802). Guarded at 0.72 so
-  // it does not get worse; the other checks hold as for every log.
+  // the 3 cm cap removes features holding 4.9% of the beams (cap off: 0.802). No split, C0, noise
+  // or LMedS setting tried reached 0.80 (0.72 to 0.757). Guarded at 0.72 so it does not get
+  // worse; the other checks hold as for every log.
   const auto cfg = shipped("carmen.toml");
   Judged j;
   run_file("carmen/fr-clinic.clf.gz", 100, 20, 97, j, cfg);
