@@ -191,6 +191,8 @@ FeatureMap::FeatureMap(const MapParams& params) : params_(params) {
   free_blocks_.resize(static_cast<std::size_t>(params_.curve_capacity));
   scratch_.resize(static_cast<std::size_t>(params_.curve_vertices) * 4);
   scratch2_.resize(static_cast<std::size_t>(params_.curve_vertices) * 4);
+  scratch_weight_.resize(scratch_.size());
+  vertex_weight_.resize(curve_pool_.size());
   const std::size_t node_count = cap * static_cast<std::size_t>(params_.grid_nodes_per_feature);
   nodes_.resize(node_count);
   free_nodes_.resize(node_count);
@@ -307,6 +309,7 @@ int FeatureMap::add_curve(std::span<const Vec2> points, std::uint64_t scan, MapS
   MapFeature& f = features_[static_cast<std::size_t>(slot)];
   f.vertex_count = resample(points, params_.curve_vertex_step_m,
                             {vertices(f.block), static_cast<std::size_t>(params_.curve_vertices)});
+  std::fill_n(vertex_weights(f.block), f.vertex_count, 1.0f);
   f.observations = 1;
   f.first_scan = f.last_scan = scan;
   f.residual_count = 0.0;
@@ -358,16 +361,21 @@ MapStatus FeatureMap::update_curve(int slot, std::span<const Vec2> observed, dou
   if (!f.alive || f.kind != MapFeatureKind::kCurve || observed.size() < 2) return MapStatus::kBadInput;
   gain = std::clamp(gain, 0.0, 1.0);
   Vec2* v = vertices(f.block);
+  float* wv = vertex_weights(f.block);
   const int n = f.vertex_count;
   const double gate = 4.0 * params_.curve_vertex_step_m + 0.1;
-  // Refinement: vertices facing the observation move toward it.
+  // Refinement: vertices facing the observation move toward it, each by its own running-average
+  // gain (a gain per feature gave the old part of a long curve the gain of its newest vertices,
+  // and a floor of a few percent let the curve follow the last scans' pose errors).
   double ss = 0.0, cnt = 0.0;
   for (int i = 0; i < n; ++i) {
     const FeatureClosest c = closest_on_polyline(observed, v[i]);
     if (c.at_end != 0 || c.distance_m > gate) continue;
     ss += c.distance_m * c.distance_m;
     cnt += 1.0;
-    v[i] += gain * (c.point - v[i]);
+    const double g = std::max(1.0 / (static_cast<double>(wv[i]) + 1.0), gain);
+    v[i] += g * (c.point - v[i]);
+    wv[i] += 1.0f;
   }
   f.residual_sum_sq += ss;
   f.residual_count += cnt;
@@ -378,43 +386,56 @@ MapStatus FeatureMap::update_curve(int slot, std::span<const Vec2> observed, dou
   const double obs_len = polyline_length(observed);
   int m = 0;  // assemble in scratch_: [before start] + old vertices + [after end]
   const std::size_t cap = scratch_.size();
-  auto push = [&](const Vec2& p) {
-    if (static_cast<std::size_t>(m) < cap) scratch_[static_cast<std::size_t>(m++)] = p;
+  auto push = [&](const Vec2& p, float weight) {
+    if (static_cast<std::size_t>(m) >= cap) return;
+    scratch_weight_[static_cast<std::size_t>(m)] = weight;
+    scratch_[static_cast<std::size_t>(m++)] = p;
   };
-  const bool same_dir = c0.s_m <= c1.s_m;
-  const double before_len = same_dir ? c0.s_m : obs_len - c0.s_m;  // observed beyond the start
-  const double after_len = same_dir ? obs_len - c1.s_m : c1.s_m;
-  const bool ext_start = c0.distance_m < gate && before_len > step;
-  const bool ext_end = c1.distance_m < gate && after_len > step;
-  if (ext_start) {
+  // The observation's direction at each map end, from its own tangent there: comparing where the
+  // two map ends fall on the observation fails on a curve that bends back toward itself (a round
+  // room seen nearly all round), and folded the overlap back onto the curve.
+  auto obs_tangent = [&](const FeatureClosest& c) {
+    const std::size_t k = static_cast<std::size_t>(std::clamp(c.segment, 0, static_cast<int>(observed.size()) - 2));
+    return Vec2(observed[k + 1] - observed[k]);
+  };
+  const bool same0 = n >= 2 && obs_tangent(c0).dot(v[1] - v[0]) >= 0.0;
+  const bool same1 = n >= 2 && obs_tangent(c1).dot(v[n - 1] - v[n - 2]) >= 0.0;
+  const double before_len = same0 ? c0.s_m : obs_len - c0.s_m;  // observed beyond the start
+  const double after_len = same1 ? obs_len - c1.s_m : c1.s_m;   // ... and beyond the end
+  int k0 = c0.distance_m < gate && before_len > step ? static_cast<int>(std::floor(before_len / step)) : 0;
+  int k1 = c1.distance_m < gate && after_len > step ? static_cast<int>(std::floor(after_len / step)) : 0;
+  const double h0 = k0 > 0 ? before_len / k0 : 0.0, h1 = k1 > 0 ? after_len / k1 : 0.0;
+  const std::span<const Vec2> old_poly{v, static_cast<std::size_t>(n)};
+  auto ext0 = [&](int j) { return point_at_length(observed, c0.s_m + (same0 ? -1.0 : 1.0) * j * h0); };
+  auto ext1 = [&](int j) { return point_at_length(observed, c1.s_m + (same1 ? 1.0 : -1.0) * j * h1); };
+  // An extension point must lie past an end, not alongside the curve nor at its other end (a
+  // curve closing on itself).
+  auto past_end = [&](const Vec2& p, int own_end) {
+    const FeatureClosest c = closest_on_polyline(old_poly, p);
+    return c.at_end == own_end || (c.at_end == -own_end && c.distance_m > gate);
+  };
+  for (int j = 1; j <= k0; ++j)
+    if (!past_end(ext0(j), -1)) { k0 = j - 1; break; }
+  for (int j = 1; j <= k1; ++j)
+    if (!past_end(ext1(j), 1)) { k1 = j - 1; break; }
+  // The vertex budget is never exceeded by thinning the curve (thinning cut the chords of a bend
+  // by centimetres and moved the old part): the extension stops at the budget, nearest part first,
+  // and the caller maps what is left as a new curve.
+  const int room = std::max(params_.curve_vertices - n, 0);
+  if (k0 + k1 > room) {
+    const int k0_fit = std::min(k0, room - std::min(k1, room / 2));
+    k1 = std::min(k1, room - k0_fit);
+    k0 = k0_fit;
+  }
+  if (k0 > 0) {
     // Observed points from the far end of the extension toward the map's start.
-    const double s_start = same_dir ? 0.0 : obs_len;
-    const double s_stop = c0.s_m;
-    const int k = static_cast<int>(std::floor(before_len / step));
-    for (int j = 0; j < k; ++j) {
-      const double s = s_start + (same_dir ? 1.0 : -1.0) * j * (before_len / k);
-      push(point_at_length(observed, s));
-    }
-    (void)s_stop;
+    for (int j = k0; j >= 1; --j) push(ext0(j), 1.0f);
   }
-  for (int i = 0; i < n; ++i) push(v[i]);
-  if (ext_end) {
-    const int k = static_cast<int>(std::floor(after_len / step));
-    for (int j = 1; j <= k; ++j) {
-      const double s = c1.s_m + (same_dir ? 1.0 : -1.0) * j * (after_len / k);
-      push(point_at_length(observed, s));
-    }
-  }
-  if (ext_start || ext_end) {
-    // Too many vertices: keep every other one (the curve stays where it was), ends kept.
-    const int vmax = params_.curve_vertices;
-    while (m > vmax) {
-      int w = 0;
-      for (int i = 0; i < m; i += 2) scratch_[static_cast<std::size_t>(w++)] = scratch_[static_cast<std::size_t>(i)];
-      if ((m - 1) % 2 != 0) scratch_[static_cast<std::size_t>(w++)] = scratch_[static_cast<std::size_t>(m - 1)];
-      m = w;
-    }
+  for (int i = 0; i < n; ++i) push(v[i], wv[i]);
+  for (int j = 1; j <= k1; ++j) push(ext1(j), 1.0f);
+  if (k0 > 0 || k1 > 0) {
     std::copy(scratch_.begin(), scratch_.begin() + m, v);
+    std::copy(scratch_weight_.begin(), scratch_weight_.begin() + m, wv);
     f.vertex_count = m;
   }
   f.observations++;

@@ -12,8 +12,10 @@
 // Lines are refined by accumulating the first and second moments of every inlier point ever
 // assigned to them (the least-squares line of all observations: weighted averaging with weights
 // = point counts, capped so the map can still follow); their extent only grows (extension keeps
-// the old part). Curves are refined by moving their vertices toward the observation by
-// 1/(observations+1), and extended by appending the observed part that runs past an end.
+// the old part). Curves are refined by moving each vertex toward the observation by
+// 1/(observations of that vertex + 1), and extended by appending the observed part that runs past an end, up to
+// the vertex budget (never by thinning the old vertices); what is left over is the caller's to map
+// as a new curve.
 //
 // Everything is allocated at construction; no member allocates afterwards. A full map (all
 // slots, curve blocks or grid nodes in use) refuses new features and counts them.
@@ -33,7 +35,7 @@ struct MapParams {
   double grid_cell_m = 1.0;           // side of a spatial-index cell
   int grid_nodes_per_feature = 24;    // index pool = capacity * this (cell entries)
   int curve_capacity = 4000;          // curves (polyline blocks) among the features
-  int curve_vertices = 64;            // vertices per curve polyline
+  int curve_vertices = 128;           // vertices per curve polyline (6.35 m at the 5 cm step)
   double curve_vertex_step_m = 0.05;  // target vertex spacing of a curve polyline
   double line_weight_cap = 3000.0;    // accumulated point weight of a line (older data fades)
 };
@@ -119,8 +121,10 @@ class FeatureMap {
   /// [rt] Refines a line with new map-frame points (moments added, extent grown by the points'
   /// projections). The old extent is kept: an observation past an end extends the line.
   MapStatus update_line(int slot, std::span<const Vec2> points, std::uint64_t scan);
-  /// [rt] Refines a curve with an ordered observation of it (vertices moved toward their closest
-  /// observed points by `gain`, in (0, 1]) and extends it with the observed parts past its ends.
+  /// [rt] Refines a curve with an ordered observation of it (each vertex moved toward its closest
+  /// observed point by 1/(its observations + 1), at least `gain`, in (0, 1]: the running average
+  /// of the observations, the old part of a long curve as firm as its age) and extends it with the observed parts past its ends
+  /// (as far as curve_vertices allows; the rest of the observation is left unmapped).
   MapStatus update_curve(int slot, std::span<const Vec2> observed, double gain, std::uint64_t scan);
   /// [rt] Counts an observation without changing the shape (e.g. a line observed as a curve).
   void touch(int slot, std::uint64_t scan);
@@ -155,6 +159,9 @@ class FeatureMap {
   void begin_query();
   int collect_cell(std::int32_t cx, std::int32_t cy, std::span<int> out, int n);
   Vec2* vertices(int block) { return &curve_pool_[static_cast<std::size_t>(block) * params_.curve_vertices]; }
+  float* vertex_weights(int block) {
+    return &vertex_weight_[static_cast<std::size_t>(block) * params_.curve_vertices];
+  }
   const Vec2* vertices(int block) const {
     return &curve_pool_[static_cast<std::size_t>(block) * params_.curve_vertices];
   }
@@ -169,10 +176,12 @@ class FeatureMap {
   std::uint64_t refused_ = 0;
 
   std::vector<Vec2> curve_pool_;
+  std::vector<float> vertex_weight_;  // per curve vertex: observations averaged into it
   std::vector<int> free_blocks_;
   int free_block_count_ = 0;
   std::vector<Vec2> scratch_;  // resampling buffer (curve_vertices * 2)
   std::vector<Vec2> scratch2_;
+  std::vector<float> scratch_weight_;
 
   std::vector<Node> nodes_;
   std::vector<std::int32_t> buckets_;

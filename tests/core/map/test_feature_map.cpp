@@ -99,6 +99,70 @@ TEST_CASE("a curve is extended past its end and its old part stays", "[core][map
   for (double u = 0.05; u < 1.0; u += 0.1) CHECK(map.closest(s, f.curve.eval(u)).distance_m < 0.02);
 }
 
+TEST_CASE("a curve seen past its end as it bends round is extended, not folded back", "[core][map]") {
+  // The map holds 0..200 deg of a circle; the observation runs from 150 to 300 deg. Where the two
+  // map ends fall on the observation (the start is nearest the observation's far end on a circle)
+  // gave the wrong direction: the overlap was appended reversed and the curve folded onto itself.
+  FeatureMap map;
+  const Vec2 c{0.0, 0.0};
+  const double r = 1.0, deg = 3.14159265358979 / 180.0;
+  const int s = map.add_curve(arc_points(c, r, 0.0, 200 * deg, 80), 1);
+  REQUIRE(s >= 0);
+  const auto obs = arc_points(c, r, 150 * deg, 300 * deg, 60);
+  REQUIRE(map.update_curve(s, obs, 0.5, 2) == MapStatus::kOk);
+  const auto poly = map.polyline(s);
+  CHECK(map.feature(s).length_m == Approx(300 * deg * r).margin(0.05));
+  // Every vertex on the circle, in order round it (no fold), the new end where the observation ended.
+  double prev = -1.0;
+  bool monotonic = true;
+  for (const Vec2& v : poly) {
+    CHECK(std::abs((v - c).norm() - r) < 0.005);
+    double a = std::atan2(v.y(), v.x());
+    if (a < -1e-9) a += 2.0 * 3.14159265358979;
+    monotonic &= a > prev - 1e-9;
+    prev = a;
+  }
+  CHECK(monotonic);
+  CHECK((poly.back() - obs.back()).norm() < 0.02);
+}
+
+TEST_CASE("a curve at its vertex budget keeps every old vertex and grows no further", "[core][map]") {
+  // Thinning the whole curve to make room moved the old part (its vertices, and the chords of a
+  // bend by centimetres); the extension now stops at the budget.
+  MapParams p;
+  p.curve_vertices = 64;
+  FeatureMap map(p);
+  const Vec2 c{0.0, 0.0};
+  const int s = map.add_curve(arc_points(c, 1.5, 0.0, 2.0, 80), 1);  // 3 m: 61 vertices of 5 cm
+  REQUIRE(s >= 0);
+  const std::vector<Vec2> old(map.polyline(s).begin(), map.polyline(s).end());
+  REQUIRE(old.size() == 61);
+  REQUIRE(map.update_curve(s, arc_points(c, 1.5, 1.5, 3.0, 60), 0.5, 2) == MapStatus::kOk);
+  const auto poly = map.polyline(s);
+  CHECK(static_cast<int>(poly.size()) <= p.curve_vertices);
+  CHECK(map.feature(s).length_m > 3.0 + 0.1);  // what fitted was added at the end
+  CHECK(map.feature(s).length_m < 3.0 + 0.05 * 4);
+  // The old vertices are all still vertices, unmoved (the observation agreed with them).
+  for (std::size_t i = 0; i < old.size(); ++i) CHECK((poly[i] - old[i]).norm() < 1e-3);
+}
+
+TEST_CASE("curve vertices average their own observations", "[core][map]") {
+  // The gain is per vertex: an old part seen many times stays put while a new part still moves.
+  FeatureMap map;
+  const Vec2 c{0.0, 0.0};
+  const int s = map.add_curve(arc_points(c, 2.0, 0.0, 1.0, 40), 1);
+  REQUIRE(s >= 0);
+  for (int k = 0; k < 30; ++k) REQUIRE(map.update_curve(s, arc_points(c, 2.0, 0.0, 1.0, 40), 0.0, 2 + k) == MapStatus::kOk);
+  // Extended by an observation of 0.5 .. 1.5 rad, then one observation 4 cm further out.
+  REQUIRE(map.update_curve(s, arc_points(c, 2.0, 0.5, 1.5, 40), 0.0, 40) == MapStatus::kOk);
+  REQUIRE(map.update_curve(s, arc_points(c, 2.04, 0.0, 1.5, 60), 0.0, 41) == MapStatus::kOk);
+  const auto poly = map.polyline(s);
+  const Vec2 old_part = poly[5];                      // seen 32 times
+  const Vec2 new_part = poly[poly.size() - 3];        // seen twice
+  CHECK((old_part - c).norm() == Approx(2.0 + 0.04 / 33).margin(0.002));
+  CHECK((new_part - c).norm() == Approx(2.02).margin(0.004));
+}
+
 TEST_CASE("the spatial index finds exactly the features near a box", "[core][map]") {
   MapParams p;
   p.capacity = 3000;
