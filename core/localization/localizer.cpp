@@ -851,8 +851,8 @@ void Localizer::update_map(const FeatureSet& fs, const Pose2& T_map_base, Locali
         if (m >= 2) map_.update_line(slot, {w.inliers.data(), static_cast<std::size_t>(m)}, scan_count_);
         else map_.touch(slot, scan_count_);
       } else if (mf.kind == MapFeatureKind::kCurve) {
-        const double gain = std::max(1.0 / (mf.observations + 1), params_.curve_gain_min);
-        map_.update_curve(slot, samples, gain, scan_count_);
+        map_.update_curve(slot, samples, params_.curve_gain_min, scan_count_);
+        add_unmapped_ends(o, r);
       } else {
         map_.touch(slot, scan_count_);
       }
@@ -912,6 +912,46 @@ void Localizer::update_map(const FeatureSet& fs, const Pose2& T_map_base, Locali
   for (int i = 0; i < w.touched_count; ++i) {
     const int slot = w.touched[static_cast<std::size_t>(i)];
     if (map_.feature(slot).alive) merge_around(slot, r);
+  }
+}
+
+void Localizer::add_unmapped_ends(const Observation& o, LocalizationResult& r) {
+  // The observed curve's ends that no map feature explains (past a curve that has reached its
+  // vertex budget) become new curves, so the map keeps growing along a long wall.
+  Workspace& w = *ws_;
+  const std::span<int> cand{w.candidates.data(), w.candidates.size()};
+  const std::span<const Vec2> samples{o.samples.data(), static_cast<std::size_t>(o.sample_count)};
+  const double kp = params_.known_point_m;
+  const int nc = map_.query_points(samples, kp, cand);
+  auto known = [&](const Vec2& p) {
+    for (int ci = 0; ci < nc; ++ci) {
+      const MapFeature& mf = map_.feature(cand[static_cast<std::size_t>(ci)]);
+      if (!mf.alive || p.x() < mf.bb_min.x() - kp || p.x() > mf.bb_max.x() + kp || p.y() < mf.bb_min.y() - kp ||
+          p.y() > mf.bb_max.y() + kp)
+        continue;
+      if (map_.closest(cand[static_cast<std::size_t>(ci)], p).distance_m < kp) return true;
+    }
+    return false;
+  };
+  int lead = 0;
+  while (lead < o.sample_count && !known(o.samples[static_cast<std::size_t>(lead)])) ++lead;
+  if (lead == o.sample_count) return;  // nothing known: not an extension (left as it is)
+  int trail = 0;
+  while (trail < o.sample_count - lead && !known(o.samples[static_cast<std::size_t>(o.sample_count - 1 - trail)])) ++trail;
+  for (int end = 0; end < 2; ++end) {
+    const int count = end == 0 ? lead : trail;
+    const std::span<const Vec2> part = end == 0 ? samples.first(static_cast<std::size_t>(count))
+                                                : samples.last(static_cast<std::size_t>(count));
+    if (count < 3 || polyline_length(part) < params_.min_new_feature_length_m) continue;
+    MapStatus st = MapStatus::kOk;
+    const int slot = map_.add_curve(part, scan_count_, &st);
+    if (slot < 0) {
+      if (st == MapStatus::kFull) r.map_full = true;
+      continue;
+    }
+    r.added++;
+    if (w.touched_count < static_cast<int>(w.touched.size())) w.touched[static_cast<std::size_t>(w.touched_count++)] = slot;
+    remember_recent(slot);
   }
 }
 

@@ -111,7 +111,7 @@ struct LocalizerParams {
   int min_new_feature_points = 6;
   double known_point_m = 0.08;       // an unmatched feature mostly this close to the map is not new
   double map_inlier_m = 0.06;        // points within this of a map line refine it
-  double curve_gain_min = 0.05;      // weighted averaging of curves: gain 1/(obs+1) clamped
+  double curve_gain_min = 0.05;      // weighted averaging of curves: each vertex moves by 1/(its obs+1), at least this
   double merge_angle_rad = 0.035;    // lines this parallel ...
   double merge_offset_m = 0.05;      // ... and this close ...
   double merge_gap_m = 0.15;         // ... with a gap at most this are one line
@@ -209,6 +209,7 @@ class Localizer {
   void update_map(const FeatureSet& fs, const Pose2& T_map_base, LocalizationResult& r);
   void check_contradictions(const FeatureSet& fs, const Pose2& T_map_base, LocalizationResult& r);
   void merge_around(int slot, LocalizationResult& r);
+  void add_unmapped_ends(const Observation& o, LocalizationResult& r);
   void remember_recent(int slot);
   void push_record(const LocalizationResult& r, std::int64_t stamp_ns, const Pose2& T_odom_base);
   void update_scale_calibration(const Pose2& d_odo, const Pose2& d_est, const Eigen::Matrix3d& H);

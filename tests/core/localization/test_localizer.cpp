@@ -313,3 +313,46 @@ TEST_CASE("with or without the scan-to-scan prediction a drive stays localized w
     if (s2s) CHECK(rig.loc.map().size() > 3);
   }
 }
+
+TEST_CASE("driving round inside a round room with exact odometry keeps the map on the wall and the pose put", "[core][localization]") {
+  // A round room (radius 2.5 m, an opening to the east) seen all round: its curve grows past the
+  // vertex budget and bends back toward its own start. Extension used to fold the overlap back
+  // onto the curve and thin it into chords; the localizer then followed the broken curve.
+  const char* kRound = R"({"format": "splam-world/1", "name": "round", "start": {"x": 1.2, "y": 0, "theta": 1.5708},
+    "walls": [{"type": "arc", "center": [0, 0], "radius": 2.5, "start_deg": 20, "end_deg": 340},
+              {"type": "segment", "from": [2.349, 0.855], "to": [4.0, 0.855]},
+              {"type": "segment", "from": [2.349, -0.855], "to": [4.0, -0.855]},
+              {"type": "segment", "from": [4.0, -0.855], "to": [4.0, 0.855]}]})";
+  const splam::hil::World world = splam::test::load_world(kRound);
+  Localizer loc(FeatureParams{}, LocalizerParams{}, MapParams{});
+  ScanSpec spec;
+  spec.noise_m = 0.01;
+  std::mt19937 rng(5);
+  const double radius = 1.2, step_rad = 0.04;  // 5 cm per scan
+  Pose2 truth{radius, 0.0, 1.5708};
+  loc.reset(truth);
+  double max_err = 0.0, max_rot = 0.0;
+  for (int k = 0; k <= 2 * 157; ++k) {  // two laps
+    const double a = k * step_rad;
+    truth = {radius * std::cos(a), radius * std::sin(a), wrap_angle(a + 1.5708)};
+    const LaserScan scan = ray_scan(world, truth, spec, &rng);
+    const auto r = loc.process(scan, truth);  // exact odometry
+    max_err = std::max(max_err, pos_err(r.T_map_base, truth));
+    max_rot = std::max(max_rot, rot_err(r.T_map_base, truth));
+  }
+  double worst_vertex = 0.0;
+  for (int s = 0; s < loc.map().slot_count(); ++s) {
+    const MapFeature& f = loc.map().feature(s);
+    if (!f.alive || f.kind != MapFeatureKind::kCurve) continue;
+    const auto poly = loc.map().polyline(s);
+    for (std::size_t i = 0; i < poly.size(); ++i) {
+      worst_vertex = std::max(worst_vertex, world.clearance_m(poly[i]));
+      if (i > 0) worst_vertex = std::max(worst_vertex, world.clearance_m(0.5 * (poly[i] + poly[i - 1])));
+    }
+  }
+  WARN("round room: max position error " << max_err << " m, heading " << max_rot * 57.2958
+                                         << " deg, worst curve vertex/chord " << worst_vertex << " m");
+  CHECK(worst_vertex < 0.05);
+  CHECK(max_err < 0.03);
+  CHECK(max_rot < 1.5 / 57.2958);  // the issue's limit (0.8 deg now: the opening is all that fixes the rotation)
+}
