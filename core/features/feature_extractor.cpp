@@ -20,6 +20,9 @@
 //   heuristically selected, toward the B-spline") is taken as: residuals beyond
 //   curve_lmeds_clamp_sigmas robust sigmas (from the median of squared residuals) are pulled in
 //   to that distance, and the fit is repeated (curve_lmeds_iterations times).
+// - Points of a cluster that no feature took (refill_leftovers, refill_max_rms_sigmas > 0) are
+//   segmented again, optimally rather than at the farthest point: on clutter seen with 1 deg beams
+//   the paper's split leaves runs of 1-2 point pieces where 3 or more points do lie on a line.
 
 
 namespace splam::core {
@@ -40,6 +43,13 @@ struct Piece {
 
 struct Moments {  // prefix sums for O(1) least-squares lines over any point range
   double n = 0, x = 0, y = 0, xx = 0, yy = 0, xy = 0;
+  double s2 = 0;  // sum of sigma(range)^2
+};
+
+struct Refill {  // best cover of the first k points of a leftover run (refill_leftovers)
+  int covered = 0;
+  int lines = 0;
+  int from = -1;  // start (from the run's first point) of the line ending before k; -1: point k - 1 left out
 };
 
 }  // namespace
@@ -56,6 +66,8 @@ struct FeatureExtractor::Workspace {
   std::array<Vec2, kMaxBeams> dec{};    // the points a curve is fitted to (every stride-th)
   std::array<int, kMaxBeams> dec_index{};
   std::array<Feature, 8> curve_parts{};  // the parts of a split curve before they are kept
+  std::array<Refill, kMaxBeams + 1> refill{};
+  std::array<std::array<int, 2>, kMaxBeams> refill_lines{};
   BSplineFitWorkspace fit;
   int beam_count = 0;
 };
@@ -124,7 +136,8 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
   for (int k = 0; k < np; ++k) {
     Moments m = w.prefix[k];
     const double x = pts[k].x(), y = pts[k].y();
-    m.n += 1; m.x += x; m.y += y; m.xx += x * x; m.yy += y * y; m.xy += x * y;
+    const double sg = sigma_m(range_of(k));
+    m.n += 1; m.x += x; m.y += y; m.xx += x * x; m.yy += y * y; m.xy += x * y; m.s2 += sg * sg;
     w.prefix[k + 1] = m;
   }
   // Least-squares (total) line of points b..e from the prefix sums: rms, centroid, direction.
@@ -146,12 +159,7 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
     return std::sqrt(std::max(0.0, half - rad) / n);
   };
   auto mean_sigma = [&](int b, int e) {
-    double s2 = 0.0;
-    for (int k = b; k <= e; ++k) {
-      const double s = sigma_m(range_of(k));
-      s2 += s * s;
-    }
-    return std::sqrt(s2 / (e - b + 1));
+    return std::sqrt(std::max(0.0, w.prefix[e + 1].s2 - w.prefix[b].s2) / (e - b + 1));
   };
 
   // Length of the run's path, over centroids of bins of ~10 cm (the noise averages out).
@@ -208,10 +216,11 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
     g.length_m = g.curve.length();
   };
 
-  // ---- a line over points b..e: least squares, LMedS when an outlier shows.
-  auto emit_line = [&](int b, int e) {
+  // ---- a line over points b..e into f: least squares, LMedS when an outlier shows. False when
+  // it is no feature (too few points or inliers, above the cap).
+  auto make_line = [&](int b, int e, Feature& f) {
     const int m = e - b + 1;
-    if (m < P.min_points) return;
+    if (m < P.min_points) return false;
     Vec2 c, d;
     double rms = line_of(b, e, &c, &d);
     const Vec2 nrm(-d.y(), d.x());
@@ -224,7 +233,7 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
                                          std::span<double>(w.scratch.data(), m),
                                          std::span<std::uint8_t>(w.inlier.data(), m),
                                          mean_sigma(b, e));  // quantized ranges can fake a tiny scale
-      if (!l.ok || l.inliers < P.min_points) return;
+      if (!l.ok || l.inliers < P.min_points) return false;
       c = l.point;
       d = l.direction;
       rms = l.rms_m;
@@ -233,8 +242,8 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
       while (last > b && !w.inlier[last - b]) --last;
     }
     if ((pts[e] - pts[b]).dot(d) < 0.0) d = -d;
-    if (rms > max_rms(mean_sigma(b, e))) return;
-    Feature f;
+    if (rms > max_rms(mean_sigma(b, e))) return false;
+    f = Feature{};
     f.kind = FeatureKind::kLine;
     // Endpoints: the extreme inliers (along the line) projected onto it, so every inlier's foot
     // lies on the segment.
@@ -250,7 +259,65 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
     f.last_point = last;
     f.point_count = count;
     f.residual_rms_m = rms;
+    return true;
+  };
+
+  // ---- points of a cluster that no feature took (pieces too small, over the cap or without
+  // enough LMedS inliers): covered anew by lines of min_points or more, each within RMS
+  // min(cap, refill_max_rms_sigmas * sigma), found by dynamic programming over the run: the most
+  // points covered, then the fewest lines. Split-and-merge splits at the farthest point, which
+  // on clutter (1 deg beams over furniture) leaves runs of 1-2 point pieces although some 3 or
+  // more consecutive points lie on a line. Not in the paper. Lines are up to refill_max_points
+  // long (the cost is linear in that); the leftover points of a cluster are few.
+  auto refill_leftovers = [&](int b, int e, int lo, int hi) {
+    if (P.refill_max_rms_sigmas <= 0.0 || e < b) return;
+    // Lines may take up to min_points - 1 points of the features beside the run (lo..b-1 and
+    // e+1..hi; a corner beam lies on both walls) but gain only the run's points.
+    lo = std::max(lo, b - (P.min_points - 1));
+    hi = std::min(hi, e + (P.min_points - 1));
+    const int n = hi - lo + 1;
+    if (n < P.min_points) return;
+    Refill* best = w.refill.data();
+    for (int k = 0; k <= n; ++k) best[k] = Refill{0, 0, -1};
+    auto relax = [](Refill& to, int covered, int lines, int from) {
+      if (covered > to.covered || (covered == to.covered && lines < to.lines)) to = Refill{covered, lines, from};
+    };
+    const int len_cap = std::max(P.min_points, P.refill_max_points);
+    for (int k = 0; k < n; ++k) {  // best[k] is final here: every way into it starts before k
+      relax(best[k + 1], best[k].covered, best[k].lines, -1);  // point k left out
+      const int qb = lo + k;
+      for (int len = P.min_points; len <= std::min(n - k, len_cap); ++len) {
+        const int qe = qb + len - 1;
+        const int gain = std::min(qe, e) - std::max(qb, b) + 1;
+        if (gain <= 0) continue;
+        const double sig = mean_sigma(qb, qe);
+        if (line_of(qb, qe, nullptr, nullptr) <= std::min(max_rms(sig), P.refill_max_rms_sigmas * sig))
+          relax(best[k + len], best[k].covered + gain, best[k].lines + 1, k);
+      }
+    }
+    int nseg = 0;
+    for (int k = n; k > 0;) {
+      if (best[k].from < 0) {
+        --k;
+        continue;
+      }
+      w.refill_lines[nseg++] = {lo + best[k].from, lo + k - 1};
+      k = best[k].from;
+    }
+    Feature f;
+    for (int i = nseg - 1; i >= 0; --i)
+      if (make_line(w.refill_lines[i][0], w.refill_lines[i][1], f)) push_feature(f);
+  };
+  // Keeps a feature of the current cluster: first the leftover points before it, then it.
+  int leftover_from = 0, cluster_first = 0;
+  auto keep = [&](const Feature& f) {
+    if (f.first_point > leftover_from) refill_leftovers(leftover_from, f.first_point - 1, cluster_first, f.last_point);
     push_feature(f);
+    leftover_from = std::max(leftover_from, f.last_point + 1);
+  };
+  auto emit_line = [&](int b, int e) {
+    Feature f;
+    if (make_line(b, e, f)) keep(f);
   };
 
   // ---- a curve over points b..e: cubic B-spline, then the LMedS correction. False when the
@@ -391,7 +458,7 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
       if (!ok) return false;
       done[n_done++] = f;
     }
-    for (int i = 0; i < n_done; ++i) push_feature(done[i]);
+    for (int i = 0; i < n_done; ++i) keep(done[i]);
     return true;
   };
 
@@ -468,6 +535,7 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
     const int cluster_b = cb;
     cb = k;
     if (ce - cluster_b + 1 < P.min_points) continue;
+    leftover_from = cluster_first = cluster_b;
 
     // ---- second segmentation: split (explicit stack, pieces come out in order) ...
     int npieces = 0, top = 0;
@@ -595,6 +663,7 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
       }
       i = j + 1;
     }
+    refill_leftovers(leftover_from, ce, cluster_b, ce);
   }
   return status;
 }

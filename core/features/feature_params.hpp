@@ -38,6 +38,13 @@ struct FeatureParams {
   /// the adjacent piece whose union's line fits best, when that fits within RMS
   /// small_piece_max_rms_sigmas * sigma (mean range) and the feature cap; 0 disables.
   double small_piece_max_rms_sigmas = 0.0;
+  /// Points of a cluster that no feature took (pieces too small, over the cap, without enough
+  /// LMedS inliers) are covered anew, by dynamic programming (most points, then fewest lines),
+  /// with lines of min_points to refill_max_points points, each within RMS
+  /// min(feature cap, refill_max_rms_sigmas * sigma); such a line may take up to min_points - 1
+  /// points of the feature beside it (a corner beam lies on both walls). 0 disables.
+  double refill_max_rms_sigmas = 0.0;
+  int refill_max_points = 64;
 
   // --- lines and curves
   /// D_min: pieces shorter than this (chord length) are curve candidates; a run of at least

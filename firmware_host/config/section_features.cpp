@@ -19,6 +19,8 @@ void read_section(TableReader& t, core::FeatureParams& p) {
   t.get("merge_threshold_m", p.merge_threshold_m, 0.0, 1.0);
   t.get("merge_noise_sigmas", p.merge_noise_sigmas, 0.0, 20.0);
   t.get("small_piece_max_rms_sigmas", p.small_piece_max_rms_sigmas, 0.0, 20.0);
+  t.get("refill_max_rms_sigmas", p.refill_max_rms_sigmas, 0.0, 20.0);
+  t.get("refill_max_points", p.refill_max_points, 2, 4096);
   t.get("curve_min_segment_m", p.curve_min_segment_m, 0.01, 20.0);
   t.get("curve_min_run", p.curve_min_run, 1, 100);
   t.get("curve_max_junction_turn_rad", p.curve_max_junction_turn_rad, 0.0, 3.2);
