@@ -148,17 +148,59 @@ void check(const Judged& j, double min_coverage = 0.80) {
 }  // namespace
 
 TEST_CASE("the real URG-04LX capture", "[features][shared]") {
-  // splamd.toml as shipped scales the cap with the URG-04LX's 1% noise model (2.5 sigma: 8.8 cm
-  // at 3.5 m) and keeps one 6-beam piece at 3.5 m with 3.5 cm RMS (an edge; the capture's walls
-  // are far less noisy than 1%: 1.3 cm RMS at 5.4 m). The 3 cm bound needs the cap at
-  // 3 cm alone, as carmen.toml has it: the one departure from the shipped file here. splamd.toml
-  // cannot ship that: at 1% noise a 3 cm cap drops far walls (synthetic coverage 64% in the
-  // random scenes, 80% in the worlds, against the 95% required).
-  auto cfg = shipped("splamd.toml");
-  cfg.features.feature_max_rms_sigmas = 0.0;
+  // splamd.toml as shipped: the real sensor's noise model (about 1 cm, measured on this capture,
+  // see the next test) and the 3 cm cap alone. With the simulated sensor's 1% model instead, a
+  // 6-beam edge piece at 3.5 m with 3.5 cm RMS passed a cap scaled with the noise.
+  const auto cfg = shipped("splamd.toml");
   Judged j;
   run_file("scip/urg04lx-ug01-gd-0044-0725-01.bin", 0, 1, 1, j, cfg);
   check(j);
+}
+
+// The capture's range noise along the beam, on its straight walls (line features of 8 points or
+// more; beams at under 60 deg incidence, not the two end beams of either side: edges mix ranges),
+// against splamd.toml's model sigma(r): measured RMS of residual / sigma 1.04 over 383 beams, and
+// 0.93 cm (0.17% of the range) over 10 beams of the wall at 5.4 m, where 1% would be 5.4 cm.
+TEST_CASE("the real URG-04LX capture has the range noise of splamd.toml", "[features][shared]") {
+  const auto cfg = shipped("splamd.toml");
+  const auto path = splam::test::shared_file_or_skip("scip/urg04lx-ug01-gd-0044-0725-01.bin");
+  FeatureExtractor fx(cfg.features);
+  auto fs = std::make_unique<FeatureSet>();
+  auto scan = std::make_unique<LaserScan>();
+  splam::host::features::ScanFileInfo info;
+  std::string error;
+  REQUIRE(splam::host::features::load_scan_file(path, 0, *scan, info, error, cfg.carmen));
+  REQUIRE(fx.extract(*scan, *fs) == ExtractStatus::kOk);
+  double z2 = 0.0, far2 = 0.0, far_range = 0.0;
+  int n = 0, n_far = 0;
+  for (const Feature& f : fs->features()) {
+    if (f.kind != FeatureKind::kLine || f.point_count < 8) continue;
+    const Vec2 a = f.curve.front(), b = f.curve.back();
+    const Vec2 d = (b - a).normalized(), nrm(-d.y(), d.x());
+    for (int k = f.first_point + 2; k <= f.last_point - 2; ++k) {
+      const Vec2 u = fs->points[k].normalized();
+      const double cos_inc = std::abs(nrm.dot(u));
+      if (cos_inc < 0.5) continue;
+      const double r = fs->point_range_m[k];
+      const double res = r - nrm.dot(a) / nrm.dot(u);  // measured minus the wall's range on that beam
+      z2 += std::pow(res / fx.sigma_m(r), 2);
+      ++n;
+      if (r > 3.0) {
+        far2 += res * res;
+        far_range += r;
+        ++n_far;
+      }
+    }
+  }
+  INFO("beams " << n << " rms residual/sigma " << std::sqrt(z2 / std::max(1, n)) << ", beyond 3 m " << n_far
+                << " beams rms " << std::sqrt(far2 / std::max(1, n_far)) << " m at mean range "
+                << far_range / std::max(1, n_far) << " m");
+  REQUIRE(n >= 100);
+  REQUIRE(n_far >= 5);
+  CHECK(std::sqrt(z2 / n) >= 0.6);
+  CHECK(std::sqrt(z2 / n) <= 1.4);
+  // Well below 1% where that matters: a third of it.
+  CHECK(std::sqrt(far2 / n_far) <= 0.01 * (far_range / n_far) / 3.0);
 }
 
 TEST_CASE("CARMEN logs: intel, aces, fr079, mit-csail", "[features][shared]") {
@@ -172,16 +214,14 @@ TEST_CASE("CARMEN logs: intel, aces, fr079, mit-csail", "[features][shared]") {
 }
 
 TEST_CASE("CARMEN log of the FR clinic", "[features][shared]") {
-  // KNOWN GAP: coverage 0.753 here (0.759 over 60 scans of the whole log), below the 0.80.
-  // The clinic's halls are large and sparse: many valid beams within 8 m fall on things only one
-  // or two 1 deg beams wide (min_points 2 would give 0.897; such 2-point "lines" say nothing), and
-  // the 3 cm cap removes features holding 4.9% of the beams (cap off: 0.802). No split, C0, noise
-  // or LMedS setting tried reached 0.80 (0.72 to 0.757). Guarded at 0.72 so it does not get
-  // worse; the other checks hold as for every log.
+  // The clinic's halls are large and sparse: many valid beams within 8 m fall on clutter, things
+  // one or two 1 deg beams wide (11% of the valid beams are in clusters of 1 or 2 points), where
+  // split-and-merge leaves runs of 1-2 point pieces. Without refill_max_rms_sigmas (carmen.toml:
+  // 2) coverage was 0.753 here; with it 0.834 (0.820 over 200 scans of the whole log).
   const auto cfg = shipped("carmen.toml");
   Judged j;
   run_file("carmen/fr-clinic.clf.gz", 100, 20, 97, j, cfg);
-  check(j, 0.72);
+  check(j);
 }
 
 TEST_CASE("CARMEN logs of curved buildings: acapulco, edmonton, fhw", "[features][shared]") {
