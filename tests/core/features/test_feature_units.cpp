@@ -1,5 +1,6 @@
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -314,4 +315,85 @@ TEST_CASE("a curve that needs more control points than it may have is split into
   CHECK(beams >= 0.9 * on_it);
   // Each part fits to its target, 1.2 sigma of the noise model (sigma 2 cm at 2 m).
   CHECK(worst < 0.03);
+}
+
+// Clutter seen with 1 deg beams (CARMEN-like settings: 3-point features, 1.5 cm noise floor, the
+// 3 cm cap alone): zig-zags of short faces, 2-4 beams each, at 3 m. Split-and-merge cuts them at
+// the farthest point and leaves 1-2 point pieces; the refill covers what lines of 3 or more
+// points fitting within the cap can cover, and only with such lines.
+TEST_CASE("the refill covers clutter that split-and-merge leaves in small pieces", "[features][refill]") {
+  FeatureParams p;
+  p.min_points = 3;
+  p.range_noise_fraction = 0.002;
+  p.range_noise_min_m = 0.015;
+  p.feature_max_rms_sigmas = 0.0;
+  p.small_piece_max_rms_sigmas = 3.0;
+  p.split_threshold_m = 0.01;
+  FeatureParams p_on = p;
+  p_on.refill_max_rms_sigmas = 2.0;
+  FeatureExtractor off(p), on(p_on);
+  auto fs = std::make_unique<FeatureSet>();
+  std::mt19937 rng(77);
+  std::uniform_real_distribution<double> U(0.0, 1.0);
+  std::normal_distribution<double> N(0.0, 0.01);
+  const double step = kPi / 180.0;
+  long points = 0, covered_off = 0, covered_on = 0;
+  int features_on = 0, worst_points = 1000;
+  double worst_rms = 0.0;
+  for (int trial = 0; trial < 200; ++trial) {
+    // The polyline: each face a line through the last corner at a random incidence.
+    int np = 0;
+    Vec2 corner(3.0, 0.0);
+    int beam = 0;
+    while (beam < 40) {
+      const int nb = 1 + static_cast<int>(3 * U(rng));
+      const double incidence = (U(rng) - 0.5) * 2.0 * 1.4;  // up to 80 deg
+      corner *= 1.0 + 0.05 * (U(rng) - 0.5);  // faces need not meet: a step of up to 7.5 cm
+      const double ray = std::atan2(corner.y(), corner.x());
+      const Vec2 dir(std::cos(ray + kPi / 2 + incidence), std::sin(ray + kPi / 2 + incidence));
+      for (int s = 1; s <= nb && beam < 40; ++s, ++beam) {
+        const Vec2 u(std::cos(beam * step), std::sin(beam * step));
+        // corner + t dir = r u  ->  r = cross(corner, dir) / cross(u, dir)
+        const double den = u.x() * dir.y() - u.y() * dir.x();
+        const double r = (corner.x() * dir.y() - corner.y() * dir.x()) / den;
+        const double rn = std::clamp(r, 2.0, 4.0) + N(rng);
+        fs->points[np] = rn * u;
+        fs->point_beam[np] = static_cast<std::int16_t>(beam);
+        fs->point_range_m[np] = static_cast<float>(rn);
+        ++np;
+        if (s == nb) corner = std::clamp(r, 2.0, 4.0) * u;
+      }
+    }
+    auto cover = [&](FeatureExtractor& fx) {
+      fs->point_count = np;
+      REQUIRE(fx.extract_from_points(40, static_cast<std::uint64_t>(trial), *fs) == ExtractStatus::kOk);
+      std::vector<char> in(40, 0);
+      for (const Feature& f : fs->features())
+        for (int b = f.first_beam; b <= f.last_beam; ++b) in[b] = 1;
+      long n = 0;
+      for (char c : in) n += c;
+      return n;
+    };
+    points += np;
+    covered_off += cover(off);
+    covered_on += cover(on);
+    for (const Feature& f : fs->features()) {
+      ++features_on;
+      worst_points = std::min(worst_points, f.point_count);
+      // Over the point_count points nearest to it (the inliers its fit kept), as residual_rms_m.
+      std::vector<double> d2;
+      for (int k = f.first_point; k <= f.last_point; ++k) d2.push_back(std::pow(f.curve.distance(fs->points[k]), 2));
+      std::sort(d2.begin(), d2.end());
+      double s2 = 0.0;
+      for (int k = 0; k < f.point_count; ++k) s2 += d2[k];
+      worst_rms = std::max(worst_rms, std::sqrt(s2 / f.point_count));
+    }
+  }
+  INFO("coverage off " << double(covered_off) / points << " on " << double(covered_on) / points << ", features "
+                       << features_on << ", fewest points " << worst_points << ", worst rms " << worst_rms);
+  CHECK(features_on > 0);
+  CHECK(worst_points >= 3);
+  CHECK(worst_rms <= 0.03 + 1e-9);
+  // Measured: 0.937 without, 0.993 with (1714 features, the worst 3.0 cm RMS).
+  CHECK(double(covered_on - covered_off) / points >= 0.04);
 }
