@@ -45,7 +45,7 @@ TEST_CASE("ACES local relations within 0.035 m and 0.33 deg", "[host][offline][d
   const auto r = run_and_score("carmen/aces.clf.gz", "carmen/relations/aces.relations");
   CHECK(r.local.trans_mean_m <= 0.035);
   CHECK(r.local.rot_mean_deg <= 0.33);
-  // Drift (no loop closure yet): measured 0.16 m / 0.48 deg.
+  // Drift (no loop closure yet): measured 0.23 m / 0.77 deg.
   CHECK(r.all.trans_mean_m <= 0.45);
 }
 
@@ -56,10 +56,10 @@ TEST_CASE("FR079 local relations within 0.030 m and 0.38 deg", "[host][offline][
 }
 
 TEST_CASE("FR079 regression guard: local relations within 0.032 m and 0.47 deg", "[host][offline][data]") {
-  // Measured 0.0255 m / 0.423 deg (the issue's 0.38 deg is not met yet: the test above).
+  // Measured 0.0260 m / 0.430 deg (the issue's 0.38 deg is not met yet: the test above).
   const auto r = run_and_score("carmen/fr079.clf.gz", "carmen/relations/fr079.relations");
   CHECK(r.local.trans_mean_m <= 0.032);
   CHECK(r.local.rot_mean_deg <= 0.47);
-  // With the odometry repaired (reversing) the drift is 0.032 m / 0.47 deg; 3.97 m / 12.6 deg before.
+  // With the odometry repaired (reversing) the drift is 0.033 m / 0.48 deg; 3.97 m / 12.6 deg before.
   CHECK(r.all.trans_mean_m <= 0.3);
 }
