@@ -17,6 +17,11 @@ using namespace splam::host;
 namespace {
 
 eval::RelationsResult run_and_score(const std::string& log, const std::string& relations) {
+#ifdef SPLAM_SANITIZED
+  // A whole log under Debug + sanitizers takes many minutes; the figures are the Release build's,
+  // and tests/firmware_host/offline/test_offline.cpp runs the same code on log excerpts there.
+  splam::test::skip_test("a whole log is too slow under sanitizers");
+#endif
   const fs::path log_path = splam::test::shared_file_or_skip(log);
   const fs::path rel_path = splam::test::shared_file_or_skip(relations);
   eval::OfflineOptions opt;
