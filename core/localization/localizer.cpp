@@ -15,6 +15,28 @@ constexpr int kRecordCapacity = 1024;
 constexpr int kMaxAssoc = 4;
 
 inline Vec2 perp(const Vec2& v) { return {-v.y(), v.x()}; }
+
+// Copies the points within tol of the line through a and b into out; returns how many.
+int points_near_line(std::span<const Vec2> points, const Vec2& a, const Vec2& b, double tol, std::span<Vec2> out) {
+  if ((b - a).norm() < 1e-6) return 0;
+  const Vec2 nrm = perp((b - a).normalized());
+  int m = 0;
+  for (const Vec2& p : points)
+    if (std::abs(nrm.dot(p - a)) < tol && static_cast<std::size_t>(m) < out.size()) out[static_cast<std::size_t>(m++)] = p;
+  return m;
+}
+
+// A new map line keeps the points near its fit (outliers the fit dropped stay out of the map).
+double new_line_tolerance(const Feature& f) { return std::max(3.0 * f.residual_rms_m, 0.03); }
+
+// d(T * d)/dT for a pose T with heading th composed with the increment d (x, y, th).
+Eigen::Matrix3d compose_jacobian(double th_rad, const Pose2& d) {
+  const double c = std::cos(th_rad), s = std::sin(th_rad);
+  Eigen::Matrix3d J = Eigen::Matrix3d::Identity();
+  J(0, 2) = -s * d.x_m - c * d.y_m;
+  J(1, 2) = c * d.x_m - s * d.y_m;
+  return J;
+}
 }  // namespace
 
 const char* loc_status_name(LocStatus s) {
@@ -129,18 +151,23 @@ void Localizer::reset(const Pose2& T_map_base_initial) {
   last_ = {};
 }
 
+// The primary association: most points matched, else the best score.
+int Localizer::primary_association(const Observation& o) {
+  int best = 0;
+  for (int ai = 1; ai < o.assoc_count; ++ai) {
+    const Association& a = o.assoc[static_cast<std::size_t>(ai)];
+    const Association& b = o.assoc[static_cast<std::size_t>(best)];
+    if (a.points > b.points || (a.points == b.points && a.score_m < b.score_m)) best = ai;
+  }
+  return best;
+}
+
 int Localizer::associated_slot(int feature_index) const {
   const Workspace& w = *ws_;
   for (int oi = 0; oi < w.obs_count; ++oi) {
     const Observation& o = w.obs[static_cast<std::size_t>(oi)];
     if (o.feature != feature_index || o.assoc_count == 0) continue;
-    int best = 0;
-    for (int ai = 1; ai < o.assoc_count; ++ai) {
-      const Association& a = o.assoc[static_cast<std::size_t>(ai)];
-      const Association& b = o.assoc[static_cast<std::size_t>(best)];
-      if (a.points > b.points || (a.points == b.points && a.score_m < b.score_m)) best = ai;
-    }
-    return o.assoc[static_cast<std::size_t>(best)].slot;
+    return o.assoc[static_cast<std::size_t>(primary_association(o))].slot;
   }
   return -1;
 }
@@ -207,60 +234,63 @@ Pose2 Localizer::odometry_increment(const Pose2& T_odom_base) const {
   return d;
 }
 
-void Localizer::predict(const Pose2& T_odom_base, Pose2& T_pred, Eigen::Matrix3d& P_pred) const {
-  const Pose2 d = odometry_increment(T_odom_base);
-  T_pred = T_map_base_ * d;
-  const double c = std::cos(T_map_base_.th_rad), s = std::sin(T_map_base_.th_rad);
-  Eigen::Matrix3d J = Eigen::Matrix3d::Identity();
-  J(0, 2) = -s * d.x_m - c * d.y_m;
-  J(1, 2) = c * d.x_m - s * d.y_m;
+int Localizer::match_from(const FeatureSet& fs, const Pose2& seed, Pose2& T_est, Eigen::Matrix3d& H, double& rms,
+                          int& degenerate) {
+  prepare_observations(fs, seed, true);
+  associate();
+  return solve_pose(seed, T_est, H, rms, degenerate);
+}
+
+bool Localizer::acceptable(int matched, int degenerate, const Pose2& seed, const Pose2& T_est) const {
+  const Pose2 corr = between(seed, T_est);
+  return matched >= params_.min_matches && degenerate < 3 && std::hypot(corr.x_m, corr.y_m) <= params_.max_correction_m &&
+         std::abs(corr.th_rad) <= params_.max_correction_rad;
+}
+
+Eigen::Matrix3d Localizer::motion_noise(const Pose2& d) const {
   const double dist = std::hypot(d.x_m, d.y_m);
   const double st = params_.noise_trans_floor_m + params_.noise_trans_per_m * dist;
   const double sr = params_.noise_rot_floor_rad + params_.noise_rot_per_m * dist +
                     params_.noise_rot_per_rad * std::abs(d.th_rad);
-  Eigen::Matrix3d Q = Eigen::Matrix3d::Zero();
-  Q(0, 0) = Q(1, 1) = st * st;
-  Q(2, 2) = sr * sr;
-  P_pred = J * P_ * J.transpose() + Q;
+  return Eigen::Vector3d(st * st, st * st, sr * sr).asDiagonal();
+}
+
+Eigen::Matrix3d Localizer::prior_information(const Eigen::Matrix3d& P) const {
+  if (!params_.use_prior) return Eigen::Matrix3d::Zero();
+  const Eigen::Matrix3d Sinv = Eigen::Vector3d(1.0, 1.0, params_.rotation_scale_m).asDiagonal();
+  return (Sinv * P * Sinv).inverse();
+}
+
+void Localizer::predict(const Pose2& T_odom_base, Pose2& T_pred, Eigen::Matrix3d& P_pred) const {
+  const Pose2 d = odometry_increment(T_odom_base);
+  T_pred = T_map_base_ * d;
+  const Eigen::Matrix3d J = compose_jacobian(T_map_base_.th_rad, d);
+  P_pred = J * P_ * J.transpose() + motion_noise(d);
 }
 
 void Localizer::predict_scan_to_scan(const FeatureSet& fs, const Pose2& T_odom_base, Pose2& T_pred,
                                      Eigen::Matrix3d& P_pred) {
   const Pose2 d_odo = odometry_increment(T_odom_base);
-  const double L = params_.rotation_scale_m;
-  const Eigen::Matrix3d Sinv = Eigen::Vector3d(1.0, 1.0, L).asDiagonal();
-  const Eigen::Matrix3d S = Eigen::Vector3d(1.0, 1.0, 1.0 / L).asDiagonal();
   // The odometry increment's own noise (no accumulated pose uncertainty: both scans' frames are
   // exact here) as the prior of the increment.
-  const double dist = std::hypot(d_odo.x_m, d_odo.y_m);
-  const double st = params_.noise_trans_floor_m + params_.noise_trans_per_m * dist;
-  const double sr = params_.noise_rot_floor_rad + params_.noise_rot_per_m * dist +
-                    params_.noise_rot_per_rad * std::abs(d_odo.th_rad);
-  const Eigen::Matrix3d Q = Eigen::Vector3d(st * st, st * st, sr * sr).asDiagonal();
   prior_T_ = d_odo;
-  prior_info_s_ = params_.use_prior ? Eigen::Matrix3d((Sinv * Q * Sinv).inverse()) : Eigen::Matrix3d::Zero();
+  prior_info_s_ = prior_information(motion_noise(d_odo));
   am_ = &prev_map_;
-  prepare_observations(fs, d_odo, true);
-  associate();
   Pose2 d_est = d_odo;
   Eigen::Matrix3d H;
   double rms = 0.0;
   int degenerate = 3;
-  const int matched = solve_pose(d_odo, d_est, H, rms, degenerate);
+  const int matched = match_from(fs, d_odo, d_est, H, rms, degenerate);
   am_ = &map_;
-  const Pose2 corr = between(d_odo, d_est);
-  if (matched < params_.min_matches || degenerate >= 3 || std::hypot(corr.x_m, corr.y_m) > params_.max_correction_m ||
-      std::abs(corr.th_rad) > params_.max_correction_rad)
-    return;  // the odometry prediction stands
+  if (!acceptable(matched, degenerate, d_odo, d_est)) return;  // the odometry prediction stands
   // The increment's covariance from the normal equations (scan and odometry prior), turned into
   // the map frame, replaces the odometry's motion noise.
+  const Eigen::Matrix3d S = Eigen::Vector3d(1.0, 1.0, 1.0 / params_.rotation_scale_m).asDiagonal();
   const Eigen::Matrix3d C_inc = S * info_s_.inverse() * S * params_.scan_to_scan_cov_scale;
   const double c = std::cos(T_map_base_.th_rad), s = std::sin(T_map_base_.th_rad);
   Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
   R(0, 0) = c; R(0, 1) = -s; R(1, 0) = s; R(1, 1) = c;
-  Eigen::Matrix3d J = Eigen::Matrix3d::Identity();
-  J(0, 2) = -s * d_est.x_m - c * d_est.y_m;
-  J(1, 2) = c * d_est.x_m - s * d_est.y_m;
+  const Eigen::Matrix3d J = compose_jacobian(T_map_base_.th_rad, d_est);
   T_pred = T_map_base_ * d_est;
   P_pred = J * P_ * J.transpose() + R * C_inc * R.transpose();
 }
@@ -273,17 +303,13 @@ void Localizer::remember_scan(const FeatureSet& fs) {
     const Feature& f = fs.items[static_cast<std::size_t>(i)];
     if (f.curve.empty() || (f.last_point - f.first_point + 1) < params_.min_observed_points) continue;
     if (f.kind == FeatureKind::kLine) {
-      const Vec2 a = params_.T_base_laser.transform(f.curve.front());
-      const Vec2 b = params_.T_base_laser.transform(f.curve.back());
-      if ((b - a).norm() < 1e-6) continue;
-      const Vec2 dir = (b - a).normalized();
-      const Vec2 nrm(-dir.y(), dir.x());
-      const double tol = std::max(3.0 * f.residual_rms_m, 0.03);
-      int m = 0;
-      for (int k = f.first_point; k <= f.last_point; ++k) {
-        const Vec2 p = params_.T_base_laser.transform(fs.points[static_cast<std::size_t>(k)]);
-        if (std::abs(nrm.dot(p - a)) < tol) w.inliers[static_cast<std::size_t>(m++)] = p;
-      }
+      int np = 0;
+      for (int k = f.first_point; k <= f.last_point; ++k)
+        w.map_points[static_cast<std::size_t>(np++)] = params_.T_base_laser.transform(fs.points[static_cast<std::size_t>(k)]);
+      const int m = points_near_line({w.map_points.data(), static_cast<std::size_t>(np)},
+                                     params_.T_base_laser.transform(f.curve.front()),
+                                     params_.T_base_laser.transform(f.curve.back()), new_line_tolerance(f),
+                                     {w.inliers.data(), w.inliers.size()});
       if (m >= 2) prev_map_.add_line({w.inliers.data(), static_cast<std::size_t>(m)}, scan_count_);
     } else {
       const double len = f.length_m > 0.0 ? f.length_m : f.curve.length();
@@ -641,11 +667,7 @@ LocalizationResult Localizer::run(const FeatureSet& fs, const Pose2& T_odom_base
   Pose2 T_est = T_pred;
   T_seed_last_round_ = T_pred;
   prior_T_ = T_pred;
-  {
-    const double L = params_.rotation_scale_m;
-    const Eigen::Matrix3d Sinv = Eigen::Vector3d(1.0, 1.0, L).asDiagonal();
-    prior_info_s_ = params_.use_prior ? Eigen::Matrix3d((Sinv * P_pred * Sinv).inverse()) : Eigen::Matrix3d::Zero();
-  }
+  prior_info_s_ = prior_information(P_pred);
   Eigen::Matrix3d H = Eigen::Matrix3d::Zero();
   double rms = 0.0;
   int degenerate = 3;
@@ -659,10 +681,8 @@ LocalizationResult Localizer::run(const FeatureSet& fs, const Pose2& T_odom_base
     const Pose2 c_last = between(T_seed_last_round_, T_est);
     if (std::hypot(c_last.x_m, c_last.y_m) < params_.reassociate_m && std::abs(c_last.th_rad) < params_.reassociate_rad) break;
     T_seed_last_round_ = T_est;
-    prepare_observations(fs, T_est, true);
-    associate();
     const Pose2 seed = T_est;
-    matched_points = solve_pose(seed, T_est, H, rms, degenerate);
+    matched_points = match_from(fs, seed, T_est, H, rms, degenerate);
   }
 
   // A large heading correction is either the odometry's error (real logs turn badly) or a wrong
@@ -672,14 +692,12 @@ LocalizationResult Localizer::run(const FeatureSet& fs, const Pose2& T_odom_base
       std::abs(wrap_angle(T_est.th_rad - T_pred.th_rad)) > params_.recheck_rotation_rad) {
     const Pose2 T_a = T_est;
     const int support_a = last_support_;
-    prepare_observations(fs, T_pred, true);
-    associate();
     Pose2 T_b = T_pred;
     Eigen::Matrix3d H_b;
     double rms_b = 0.0;
     int degenerate_b = 3;
     lock_rotation_ = true;
-    int matched_b = solve_pose(T_pred, T_b, H_b, rms_b, degenerate_b);
+    int matched_b = match_from(fs, T_pred, T_b, H_b, rms_b, degenerate_b);
     lock_rotation_ = false;
     // Free the heading again from the locked solution (it may still turn a little).
     if (matched_b >= params_.min_matches) matched_b = solve_pose(T_b, T_b, H_b, rms_b, degenerate_b);
@@ -694,16 +712,11 @@ LocalizationResult Localizer::run(const FeatureSet& fs, const Pose2& T_odom_base
       degenerate = degenerate_b;
       matched_points = matched_b;
     } else {
-      prepare_observations(fs, T_a, true);
-      associate();
-      matched_points = solve_pose(T_a, T_est, H, rms, degenerate);
+      matched_points = match_from(fs, T_a, T_est, H, rms, degenerate);
     }
   }
 
-  const Pose2 corr = between(T_pred, T_est);
-  const bool accepted = matched_points >= params_.min_matches && degenerate < 3 &&
-                        std::hypot(corr.x_m, corr.y_m) <= params_.max_correction_m &&
-                        std::abs(corr.th_rad) <= params_.max_correction_rad;
+  const bool accepted = acceptable(matched_points, degenerate, T_pred, T_est);
   r.matched_points = matched_points;
   r.residual_rms_m = rms;
   r.degenerate_dims = degenerate;
@@ -829,25 +842,14 @@ void Localizer::update_map(const FeatureSet& fs, const Pose2& T_map_base, Locali
 
     if (o.assoc_count > 0) {
       if (!refine) continue;
-      // The primary association: most points matched, else the best score.
-      int best = 0;
-      for (int ai = 1; ai < o.assoc_count; ++ai) {
-        const Association& a = o.assoc[static_cast<std::size_t>(ai)];
-        const Association& b = o.assoc[static_cast<std::size_t>(best)];
-        if (a.points > b.points || (a.points == b.points && a.score_m < b.score_m)) best = ai;
-      }
+      const int best = primary_association(o);
       const int slot = o.assoc[static_cast<std::size_t>(best)].slot;
       const MapFeature& mf = map_.feature(slot);
       if (!mf.alive) continue;
       const double len_before = mf.length_m;
       if (mf.kind == MapFeatureKind::kLine && f.kind == FeatureKind::kLine) {
-        const Vec2 dir = (mf.ends[1] - mf.ends[0]).normalized();
-        const Vec2 nrm(-dir.y(), dir.x());
-        int m = 0;
-        for (int k = 0; k < np; ++k) {
-          const Vec2& p = w.map_points[static_cast<std::size_t>(k)];
-          if (std::abs(nrm.dot(p - mf.ends[0])) < params_.map_inlier_m) w.inliers[static_cast<std::size_t>(m++)] = p;
-        }
+        const int m = points_near_line({w.map_points.data(), static_cast<std::size_t>(np)}, mf.ends[0], mf.ends[1],
+                                       params_.map_inlier_m, {w.inliers.data(), w.inliers.size()});
         if (m >= 2) map_.update_line(slot, {w.inliers.data(), static_cast<std::size_t>(m)}, scan_count_);
         else map_.touch(slot, scan_count_);
       } else if (mf.kind == MapFeatureKind::kCurve) {
@@ -888,15 +890,8 @@ void Localizer::update_map(const FeatureSet& fs, const Pose2& T_map_base, Locali
     MapStatus st = MapStatus::kOk;
     if (f.kind == FeatureKind::kLine) {
       // Points near the fitted line only (outliers the fit dropped stay out of the map).
-      const Vec2 a = samples.front(), b = samples.back();
-      const Vec2 dir = (b - a).normalized();
-      const Vec2 nrm(-dir.y(), dir.x());
-      const double tol = std::max(3.0 * f.residual_rms_m, 0.03);
-      int m = 0;
-      for (int k = 0; k < np; ++k) {
-        const Vec2& p = w.map_points[static_cast<std::size_t>(k)];
-        if (std::abs(nrm.dot(p - a)) < tol) w.inliers[static_cast<std::size_t>(m++)] = p;
-      }
+      const int m = points_near_line({w.map_points.data(), static_cast<std::size_t>(np)}, samples.front(),
+                                     samples.back(), new_line_tolerance(f), {w.inliers.data(), w.inliers.size()});
       slot = map_.add_line({w.inliers.data(), static_cast<std::size_t>(m)}, scan_count_, &st);
     } else {
       slot = map_.add_curve(samples, scan_count_, &st);

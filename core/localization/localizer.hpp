@@ -199,13 +199,23 @@ class Localizer {
 
   LocalizationResult run(const FeatureSet& fs, const Pose2& T_odom_base, const Pose2* known_pose);
   void predict(const Pose2& T_odom_base, Pose2& T_pred, Eigen::Matrix3d& P_pred) const;
+  /// Motion-noise covariance of an odometry increment (x, y, th).
+  Eigen::Matrix3d motion_noise(const Pose2& d) const;
+  /// The pose solve's prior information (scaled variables x, y, L th) for covariance P; zero
+  /// without use_prior.
+  Eigen::Matrix3d prior_information(const Eigen::Matrix3d& P) const;
   void predict_scan_to_scan(const FeatureSet& fs, const Pose2& T_odom_base, Pose2& T_pred, Eigen::Matrix3d& P_pred);
   void remember_scan(const FeatureSet& fs);
   Pose2 odometry_increment(const Pose2& T_odom_base) const;
   void prepare_observations(const FeatureSet& fs, const Pose2& T_map_base, bool reset_assoc);
   void associate();
   bool concordance(Observation& o, int slot, Association& a);
+  static int primary_association(const Observation& o);  // index into o.assoc (assoc_count > 0)
   int solve_pose(const Pose2& T_pred, Pose2& T_est, Eigen::Matrix3d& H_out, double& rms, int& degenerate);
+  /// Observations placed at seed, associated against *am_, pose solved from seed.
+  int match_from(const FeatureSet& fs, const Pose2& seed, Pose2& T_est, Eigen::Matrix3d& H, double& rms, int& degenerate);
+  /// A solved pose is taken: enough points, not wholly degenerate, correction within bounds.
+  bool acceptable(int matched, int degenerate, const Pose2& seed, const Pose2& T_est) const;
   void update_map(const FeatureSet& fs, const Pose2& T_map_base, LocalizationResult& r);
   void check_contradictions(const FeatureSet& fs, const Pose2& T_map_base, LocalizationResult& r);
   void merge_around(int slot, LocalizationResult& r);
