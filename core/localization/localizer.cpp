@@ -13,6 +13,7 @@ constexpr int kObsSamples = 64;       // samples of an observed line (map frame)
 constexpr int kCurveSamples = 32;     // samples of an observed curve
 constexpr int kRecordCapacity = 1024;
 constexpr int kMaxAssoc = 4;
+constexpr double kClosedGapM = 0.25;  // a map curve whose ends are this close is closed
 
 inline Vec2 perp(const Vec2& v) { return {-v.y(), v.x()}; }
 
@@ -24,6 +25,15 @@ int points_near_line(std::span<const Vec2> points, const Vec2& a, const Vec2& b,
   for (const Vec2& p : points)
     if (std::abs(nrm.dot(p - a)) < tol && static_cast<std::size_t>(m) < out.size()) out[static_cast<std::size_t>(m++)] = p;
   return m;
+}
+
+// RMS distance of points to the line through a and b.
+double rms_to_line(std::span<const Vec2> points, const Vec2& a, const Vec2& b) {
+  if ((b - a).norm() < 1e-6 || points.empty()) return 0.0;
+  const Vec2 nrm = perp((b - a).normalized());
+  double sq = 0.0;
+  for (const Vec2& p : points) sq += nrm.dot(p - a) * nrm.dot(p - a);
+  return std::sqrt(sq / static_cast<double>(points.size()));
 }
 
 // A new map line keeps the points near its fit (outliers the fit dropped stay out of the map).
@@ -372,8 +382,21 @@ bool Localizer::concordance(Observation& o, int slot, Association& a) {
   const double len_m = polyline_length(mp);
   if (len_o <= 0.0 || len_m <= 0.0) return false;
   constexpr double kEndTol = 0.01;
+  // A closed map curve (a column seen all round) has no ends: arc lengths wrap at its seam, and
+  // the overlap runs the shorter way round.
+  const double gap = (mp.front() - mp.back()).norm();
+  const bool closed = len_m > 1.0 && gap < kClosedGapM;
+  const double len_c = len_m + gap;  // the closed curve's length, seam included
   auto is_map_end = [&](const FeatureClosest& c) {
-    return c.at_end != 0 || c.s_m <= kEndTol || c.s_m >= len_m - kEndTol;
+    return !closed && (c.at_end != 0 || c.s_m <= kEndTol || c.s_m >= len_m - kEndTol);
+  };
+  auto map_point = [&](double s_m) {
+    if (!closed) return point_at_length(mp, s_m);
+    s_m = std::fmod(s_m, len_c);
+    if (s_m < 0.0) s_m += len_c;
+    if (s_m <= len_m) return point_at_length(mp, s_m);
+    const double u = (s_m - len_m) / std::max(gap, 1e-9);  // on the seam
+    return Vec2(mp.back() + (mp.front() - mp.back()) * u);
   };
   // a: the observed start; b its closest point on the map curve.
   const FeatureClosest b = closest_on_polyline(mp, obs.front());
@@ -384,9 +407,14 @@ bool Localizer::concordance(Observation& o, int slot, Association& a) {
   double so1 = len_o, sm1 = e.s_m;
   if (is_map_end(e)) so1 = closest_on_polyline(obs, e.point).s_m;  // f
   if (so1 - so0 < params_.min_overlap_m) return false;
-  const bool forward = sm1 >= sm0;
-  double lo = so1 - so0;
+  bool forward = sm1 >= sm0;
   double lm = std::abs(sm1 - sm0);
+  if (closed) {
+    const double fw = std::fmod(sm1 - sm0 + len_c, len_c);  // going forward from b to e
+    forward = fw <= 0.5 * len_c;
+    lm = forward ? fw : len_c - fw;
+  }
+  double lo = so1 - so0;
   if (lm < params_.min_overlap_m) return false;
   // Equal arc lengths: trim the longer at both ends when they differ by more than l_max.
   if (std::abs(lo - lm) > params_.l_max_m) {
@@ -398,12 +426,14 @@ bool Localizer::concordance(Observation& o, int slot, Association& a) {
     } else {
       const double cut = 0.5 * (lm - lo);
       if (forward) { sm0 += cut; sm1 -= cut; } else { sm0 -= cut; sm1 += cut; }
+      if (closed && forward && sm1 < sm0) sm1 += len_c;  // still the forward way round
+      if (closed && !forward && sm1 > sm0) sm1 -= len_c;
       lm = lo;
     }
   }
   // Fig. 6: each end of the (trimmed) observed part close to the matching end of the map part.
   const Vec2 o0 = point_at_length(obs, so0), o1 = point_at_length(obs, so1);
-  const Vec2 m0 = point_at_length(mp, sm0), m1 = point_at_length(mp, sm1);
+  const Vec2 m0 = map_point(sm0), m1 = map_point(sm1);
   const double d0 = (o0 - m0).norm(), d1 = (o1 - m1).norm();
   if (d0 > params_.end_check_m || d1 > params_.end_check_m) return false;
   // Score: mean distance of the overlapping observed samples to the map curve.
@@ -415,7 +445,7 @@ bool Localizer::concordance(Observation& o, int slot, Association& a) {
     if (k > 0) acc += (obs[static_cast<std::size_t>(k)] - obs[static_cast<std::size_t>(k - 1)]).norm();
     if (acc < so0 - 1e-9 || acc > so1 + 1e-9) continue;
     const FeatureClosest c = closest_on_polyline(mp, obs[static_cast<std::size_t>(k)], hint);
-    hint = c.segment;
+    hint = closed ? -1 : c.segment;  // a local search cannot step across a closed curve's seam
     sum += c.distance_m;
     ++n;
   }
@@ -855,6 +885,19 @@ void Localizer::update_map(const FeatureSet& fs, const Pose2& T_map_base, Locali
       } else if (mf.kind == MapFeatureKind::kCurve) {
         map_.update_curve(slot, samples, params_.curve_gain_min, scan_count_);
         add_unmapped_ends(o, r);
+      } else if (line_is_wrong_shape(mf, f, {w.map_points.data(), static_cast<std::size_t>(np)})) {
+        // A column first seen from afar (a few noisy beams: a line) and now seen close as a
+        // curve that the line does not fit: the map takes the curve's shape.
+        map_.remove(slot);
+        MapStatus st = MapStatus::kOk;
+        const int ns = map_.add_curve(samples, scan_count_, &st);
+        if (ns < 0) {
+          if (st == MapStatus::kFull) r.map_full = true;
+          continue;
+        }
+        r.reshaped++;
+        touch_once(ns);
+        continue;
       } else {
         map_.touch(slot, scan_count_);
       }
@@ -908,6 +951,13 @@ void Localizer::update_map(const FeatureSet& fs, const Pose2& T_map_base, Locali
     const int slot = w.touched[static_cast<std::size_t>(i)];
     if (map_.feature(slot).alive) merge_around(slot, r);
   }
+}
+
+bool Localizer::line_is_wrong_shape(const MapFeature& mf, const Feature& f, std::span<const Vec2> map_points) const {
+  if (mf.kind != MapFeatureKind::kLine || f.kind != FeatureKind::kCurve) return false;
+  if (mf.length_m > f.length_m + params_.reshape_extra_length_m) return false;  // a long wall seen in part
+  const double off = rms_to_line(map_points, mf.ends[0], mf.ends[1]);
+  return off > params_.reshape_rms_m && off > 3.0 * f.residual_rms_m;
 }
 
 void Localizer::add_unmapped_ends(const Observation& o, LocalizationResult& r) {

@@ -111,6 +111,10 @@ struct LocalizerParams {
   int min_new_feature_points = 6;
   double known_point_m = 0.08;       // an unmatched feature mostly this close to the map is not new
   double map_inlier_m = 0.06;        // points within this of a map line refine it
+  double reshape_rms_m = 0.02;       // a map line observed as a curve whose points lie this far
+                                     // (RMS, and 3x the curve's own fit) from it ...
+  double reshape_extra_length_m = 0.3;  // ... and no longer than the curve plus this is replaced
+                                        // by the curve (a column first seen from afar as a line)
   double curve_gain_min = 0.05;      // weighted averaging of curves: each vertex moves by 1/(its obs+1), at least this
   double merge_angle_rad = 0.035;    // lines this parallel ...
   double merge_offset_m = 0.05;      // ... and this close ...
@@ -142,6 +146,7 @@ struct LocalizationResult {
   LocStatus status = LocStatus::kInitialized;
   bool map_full = false;     // a new feature was refused this scan
   int added = 0, extended = 0, merged = 0, pruned = 0;
+  int reshaped = 0;          // map lines replaced by the curve they were observed as
 };
 
 /// Per-scan summary kept for a later global matcher / pose graph (off the hot path: a ring the
@@ -220,6 +225,8 @@ class Localizer {
   void check_contradictions(const FeatureSet& fs, const Pose2& T_map_base, LocalizationResult& r);
   void merge_around(int slot, LocalizationResult& r);
   void add_unmapped_ends(const Observation& o, LocalizationResult& r);
+  /// A map line observed as curve f (points map_points, map frame) that it does not fit.
+  bool line_is_wrong_shape(const MapFeature& mf, const Feature& f, std::span<const Vec2> map_points) const;
   void remember_recent(int slot);
   void push_record(const LocalizationResult& r, std::int64_t stamp_ns, const Pose2& T_odom_base);
   void update_scale_calibration(const Pose2& d_odo, const Pose2& d_est, const Eigen::Matrix3d& H);

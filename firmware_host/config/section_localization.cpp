@@ -70,6 +70,8 @@ void read_section(TableReader& t, core::LocalizerParams& p) {
   t.get("known_point_m", p.known_point_m, 0.0, 5.0);
   t.get("map_inlier_m", p.map_inlier_m, 0.001, 5.0);
   t.get("curve_gain_min", p.curve_gain_min, 0.0, 1.0);
+  t.get("reshape_rms_m", p.reshape_rms_m, 0.0, 1.0);
+  t.get("reshape_extra_length_m", p.reshape_extra_length_m, 0.0, 100.0);
   t.get("merge_angle_rad", p.merge_angle_rad, 0.0, 1.0);
   t.get("merge_offset_m", p.merge_offset_m, 0.0, 5.0);
   t.get("merge_gap_m", p.merge_gap_m, 0.0, 10.0);

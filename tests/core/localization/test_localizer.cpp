@@ -356,3 +356,97 @@ TEST_CASE("driving round inside a round room with exact odometry keeps the map o
   CHECK(max_err < 0.03);
   CHECK(max_rot < 1.5 / 57.2958);  // the issue's limit (0.8 deg now: the opening is all that fixes the rotation)
 }
+
+namespace {
+// Slots of the live map features of a kind whose polyline passes within tol of the circle.
+int features_on_circle(const FeatureMap& map, MapFeatureKind kind, const Vec2& c, double r, double tol) {
+  int n = 0;
+  for (int s = 0; s < map.slot_count(); ++s) {
+    const MapFeature& f = map.feature(s);
+    if (!f.alive || f.kind != kind) continue;
+    bool on = false;
+    for (const Vec2& p : map.polyline(s)) on |= std::abs((p - c).norm() - r) < tol;
+    n += on;
+  }
+  return n;
+}
+}  // namespace
+
+TEST_CASE("a column first mapped as a line takes the curve's shape when seen close", "[core][localization]") {
+  // From afar a column is a few noisy beams: a line. Seen close it is a curve the line does not
+  // fit; the map line is replaced by the curve, so the pose is no longer pulled onto the chord.
+  const char* kColumn = R"({"format": "splam-world/1", "name": "column", "start": {"x": 1, "y": 3, "theta": 0},
+    "walls": [{"type": "polyline", "points": [[0, 0], [8, 0], [8, 6], [0, 6]], "closed": true},
+              {"type": "circle", "center": [3.5, 3.0], "radius": 0.3}]})";
+  const splam::hil::World world = splam::test::load_world(kColumn);
+  Localizer loc(FeatureParams{}, LocalizerParams{}, MapParams{});
+  ScanSpec spec;
+  spec.noise_m = 0.005;
+  std::mt19937 rng(3);
+  const Vec2 c(3.5, 3.0);
+  Pose2 truth{1.0, 3.0, 0.0};
+  loc.reset(truth);
+  loc.process(ray_scan(world, truth, spec, &rng), truth);
+  // The far view: the column's curve replaced by its chord.
+  FeatureMap& map = loc.mutable_map();
+  for (int s = 0; s < map.slot_count(); ++s)
+    if (map.feature(s).alive && map.feature(s).kind == MapFeatureKind::kCurve) map.remove(s);
+  const std::array<Vec2, 5> chord{Vec2(3.2, 2.75), Vec2(3.2, 2.87), Vec2(3.2, 3.0), Vec2(3.2, 3.13), Vec2(3.2, 3.25)};
+  REQUIRE(map.add_line(chord, loc.scans()) >= 0);
+  REQUIRE(features_on_circle(map, MapFeatureKind::kLine, c, 0.3, 0.1) == 1);
+  int reshaped = 0;
+  double max_err = 0.0;
+  for (int k = 1; k <= 20; ++k) {
+    truth = {1.0 + 0.05 * k, 3.0, 0.0};
+    const auto r = loc.process(ray_scan(world, truth, spec, &rng), truth);
+    reshaped += r.reshaped;
+    max_err = std::max(max_err, pos_err(r.T_map_base, truth));
+  }
+  CHECK(reshaped == 1);
+  CHECK(features_on_circle(loc.map(), MapFeatureKind::kLine, c, 0.3, 0.1) == 0);
+  CHECK(features_on_circle(loc.map(), MapFeatureKind::kCurve, c, 0.3, 0.02) >= 1);
+  CHECK(max_err < 0.02);
+  // The room's walls, seen as lines, stay lines: nothing else was reshaped.
+  CHECK(features_on_circle(loc.map(), MapFeatureKind::kLine, Vec2(4.0, 3.0), 3.0, 3.0) >= 3);
+}
+
+TEST_CASE("a column's closed curve is associated on every side, across its seam", "[core][localization]") {
+  // Driving round a column, its map curve grows all the way round and closes. The observations
+  // that straddle the curve's seam (its first and last vertex) must still be associated.
+  const char* kHall = R"({"format": "splam-world/1", "name": "hall", "start": {"x": 2, "y": 0, "theta": 1.5708},
+    "walls": [{"type": "polyline", "points": [[-4.5, -4.5], [4.5, -4.5], [4.5, 4.5], [-4.5, 4.5]], "closed": true},
+              {"type": "circle", "center": [0, 0], "radius": 0.8}]})";
+  const splam::hil::World world = splam::test::load_world(kHall);
+  Localizer loc(FeatureParams{}, LocalizerParams{}, MapParams{});
+  ScanSpec spec;
+  spec.noise_m = 0.005;
+  std::mt19937 rng(11);
+  const double radius = 2.0, step_rad = 0.025;  // 5 cm per scan
+  Pose2 truth{radius, 0.0, 1.5708};
+  loc.reset(truth);
+  int column_views = 0, column_unassociated = 0;
+  bool closed = false;
+  for (int k = 0; k <= 3 * 251; ++k) {  // three laps
+    const double a = k * step_rad;
+    truth = {radius * std::cos(a), radius * std::sin(a), wrap_angle(a + 1.5708)};
+    const LaserScan scan = ray_scan(world, truth, spec, &rng);
+    loc.process(scan, truth);  // exact odometry
+    if (k < 2 * 251) continue;  // the third lap: the curve has closed
+    for (int s = 0; s < loc.map().slot_count(); ++s) {
+      const MapFeature& f = loc.map().feature(s);
+      if (f.alive && f.kind == MapFeatureKind::kCurve && f.length_m > 4.0 && f.bb_max.x() < 1.0)
+        closed |= (loc.map().polyline(s).front() - loc.map().polyline(s).back()).norm() < 0.25;
+    }
+    const FeatureSet& fs = loc.last_features();
+    for (int i = 0; i < fs.count; ++i) {
+      const Feature& f = fs.items[static_cast<std::size_t>(i)];
+      const Vec2 mid = (truth).transform(fs.points[static_cast<std::size_t>((f.first_point + f.last_point) / 2)]);
+      if (std::abs(mid.norm() - 0.8) > 0.05 || f.length_m < 0.5) continue;
+      ++column_views;
+      column_unassociated += loc.associated_slot(i) < 0;
+    }
+  }
+  REQUIRE(closed);
+  CHECK(column_views > 200);
+  CHECK(column_unassociated == 0);
+}
