@@ -406,6 +406,22 @@ bool Localizer::concordance(Observation& o, int slot, Association& a) {
   const FeatureClosest e = closest_on_polyline(mp, obs.back());
   double so1 = len_o, sm1 = e.s_m;
   if (is_map_end(e)) so1 = closest_on_polyline(obs, e.point).s_m;  // f
+  if (!closed && len_m < len_o && mp.size() > 2) {
+    // The map curve wholly inside a longer observation (a room's wall seen all round, mapped in
+    // pieces): b and e may both fall on one end of the map curve (the observation's ends are
+    // near each other, at the door). Then the overlap runs between the map curve's ends, c and f.
+    // (Curves only: a short map line inside a long observed one is as often a cabinet before
+    // the wall.)
+    const FeatureClosest c0 = closest_on_polyline(obs, mp.front());
+    const FeatureClosest c1 = closest_on_polyline(obs, mp.back());
+    if (c0.at_end == 0 && c1.at_end == 0 && c0.distance_m < params_.d_min_m && c1.distance_m < params_.d_min_m &&
+        std::abs(c1.s_m - c0.s_m) > so1 - so0) {
+      so0 = std::min(c0.s_m, c1.s_m);
+      so1 = std::max(c0.s_m, c1.s_m);
+      sm0 = c0.s_m <= c1.s_m ? 0.0 : len_m;
+      sm1 = len_m - sm0;
+    }
+  }
   if (so1 - so0 < params_.min_overlap_m) return false;
   bool forward = sm1 >= sm0;
   double lm = std::abs(sm1 - sm0);

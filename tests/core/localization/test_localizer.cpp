@@ -1,6 +1,8 @@
 #include <catch2/catch.hpp>
 #include <memory>
 #include <random>
+#include <utility>
+#include <vector>
 
 #include "core/localization/localizer.hpp"
 #include "rt/alloc_counter.hpp"
@@ -449,4 +451,54 @@ TEST_CASE("a column's closed curve is associated on every side, across its seam"
   REQUIRE(closed);
   CHECK(column_views > 200);
   CHECK(column_unassociated == 0);
+}
+
+TEST_CASE("a round room seen all round from inside is associated with the pieces it is mapped in", "[core][localization]") {
+  // One observed curve runs nearly all round the room (its two ends at the door); the map holds
+  // it in pieces of at most curve_vertices. Each piece lies wholly inside the observation, so
+  // the observation's two ends project onto the same end of a piece: the overlap must come from
+  // the piece's own ends (Fig. 5, the case where b or e is an end of the map curve).
+  const char* kRound = R"({"format": "splam-world/1", "name": "round", "start": {"x": 0, "y": 0, "theta": 0},
+    "walls": [{"type": "arc", "center": [0, 0], "radius": 2.5, "start_deg": 20, "end_deg": 340},
+              {"type": "segment", "from": [2.349, 0.855], "to": [4.0, 0.855]},
+              {"type": "segment", "from": [2.349, -0.855], "to": [4.0, -0.855]},
+              {"type": "segment", "from": [4.0, -0.855], "to": [4.0, 0.855]}]})";
+  const splam::hil::World world = splam::test::load_world(kRound);
+  Localizer loc(FeatureParams{}, LocalizerParams{}, MapParams{});
+  ScanSpec spec;
+  spec.noise_m = 0.005;
+  spec.angle_min_rad = -3.1;  // nearly all round (a 360-degree view; the URG sees 240)
+  spec.beams = static_cast<int>(6.2 / spec.angle_step_rad);
+  std::mt19937 rng(7);
+  const Pose2 truth{0.3, 0.1, 3.1416};  // facing away from the door
+  loc.reset(truth);
+  loc.process(ray_scan(world, truth, spec, &rng), truth);
+  // The map: the room's wall in two pieces (as extension past the vertex budget leaves it).
+  FeatureMap& map = loc.mutable_map();
+  map.clear();
+  for (const auto& [from_deg, to_deg] : {std::pair{30.0, 160.0}, std::pair{170.0, 330.0}}) {
+    std::vector<Vec2> arc;
+    for (double a = from_deg; a <= to_deg + 1e-9; a += 2.0)
+      arc.emplace_back(2.5 * std::cos(a * 3.14159265 / 180.0), 2.5 * std::sin(a * 3.14159265 / 180.0));
+    REQUIRE(map.add_curve(arc, loc.scans()) >= 0);
+  }
+  const int pieces = map.size();
+  REQUIRE(pieces >= 2);  // the room's wall is longer than one map curve
+  const Pose2 odom{0.33, 0.12, 3.16};  // a small odometry error to correct
+  int localized = 0;
+  double max_err = 0.0;
+  for (int k = 0; k < 5; ++k) {
+    const auto r = loc.process(ray_scan(world, truth, spec, &rng), k == 0 ? odom : truth);
+    const FeatureSet& fs = loc.last_features();
+    int longest = 0;
+    for (int i = 1; i < fs.count; ++i)
+      if (fs.items[static_cast<std::size_t>(i)].length_m > fs.items[static_cast<std::size_t>(longest)].length_m) longest = i;
+    REQUIRE(fs.count >= 1);
+    CHECK(fs.items[static_cast<std::size_t>(longest)].length_m > 12.0);
+    CHECK(loc.associated_slot(longest) >= 0);
+    localized += r.status == LocStatus::kLocalized;
+    max_err = std::max(max_err, pos_err(r.T_map_base, truth));
+  }
+  CHECK(localized == 5);
+  CHECK(max_err < 0.02);
 }
