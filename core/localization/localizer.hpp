@@ -89,7 +89,7 @@ struct LocalizerParams {
 
   // Online odometry calibration: the rotation scale and heading drift per metre, learnt by least
   // squares from well-constrained scans and applied to the prediction.
-  bool calibrate_odometry = false;  // experimental: not yet validated on the tours
+  bool calibrate_odometry = false;  // on in sim.toml and splamd.toml (the P3DX): validated on the sim tours
   double calibration_forgetting = 0.998;   // per scan
   double calibration_regularization = 0.05;  // rad^2 / m^2 of prior toward no correction
   // Online calibration of the odometry's distance scale (wheel radius error), learnt the same way
