@@ -85,6 +85,11 @@ ExtractStatus FeatureExtractor::extract(const LaserScan& scan, FeatureSet& out) 
 }
 
 ExtractStatus FeatureExtractor::extract(const LaserScan& scan, const Pose2& motion, FeatureSet& out) {
+  return extract(scan, motion, Pose2{}, out);
+}
+
+ExtractStatus FeatureExtractor::extract(const LaserScan& scan, const Pose2& motion, const Pose2& odd_sweep,
+                                        FeatureSet& out) {
   out.count = 0;
   out.point_count = 0;
   out.dropped = 0;
@@ -97,6 +102,11 @@ ExtractStatus FeatureExtractor::extract(const LaserScan& scan, const Pose2& moti
   const double r_hi = scan.geometry.range_max_m > 0.0 ? std::min(params_.max_range_m, scan.geometry.range_max_m)
                                                       : params_.max_range_m;
   const bool skew = motion.x_m != 0.0 || motion.y_m != 0.0 || motion.th_rad != 0.0;
+  // Interlaced sweeps: the frame halfway, H with H * H = odd_sweep (first order); even beams go
+  // through inv(H), odd ones through H. Unchanged mean pose, so the scan's time still applies.
+  const bool interlaced = odd_sweep.x_m != 0.0 || odd_sweep.y_m != 0.0 || odd_sweep.th_rad != 0.0;
+  const Pose2 half = interpolate(Pose2{}, odd_sweep, 0.5);
+  const Pose2 half_inv = half.inverse();
   int np = 0;
   for (int i = 0; i < nb; ++i) {
     if (scan.code[i] != kBeamValid) continue;
@@ -109,6 +119,7 @@ ExtractStatus FeatureExtractor::extract(const LaserScan& scan, const Pose2& moti
       const double s = nb > 1 ? static_cast<double>(i) / (nb - 1) : 0.0;
       p = interpolate(Pose2{}, motion, s).transform(p);
     }
+    if (interlaced) p = (i % 2 != 0 ? half : half_inv).transform(p);
     out.points[np] = p;
     out.point_beam[np] = static_cast<std::int16_t>(i);
     out.point_range_m[np] = static_cast<float>(r);

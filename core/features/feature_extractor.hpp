@@ -34,6 +34,10 @@ class FeatureExtractor {
   /// last beam expressed in its frame at beam 0 (from odometry); beam i is placed from the pose
   /// interpolated at i / (beam_count - 1), so the points are all in the frame at beam 0.
   ExtractStatus extract(const LaserScan& scan, const Pose2& motion_during_scan, FeatureSet& out);
+  /// [rt] As above, for an interlaced scan (geometry.interlace_delay_s): odd_sweep is the sensor's
+  /// pose during the odd beams' sweep in its frame during the even beams'; both sweeps are placed
+  /// in the frame halfway between (the scan's mean pose, which the scan's time stands for).
+  ExtractStatus extract(const LaserScan& scan, const Pose2& motion_during_scan, const Pose2& odd_sweep, FeatureSet& out);
 
   /// [rt] The later stages only, on points already in out.points / point_beam / point_range_m
   /// (point_count set); beam_count is the scan's, for the field-of-view ends.

@@ -212,7 +212,7 @@ LocalizationResult Localizer::process(const LaserScan& scan, const Pose2& T_odom
   ws_->beam_count = scan.beam_count;
   ws_->have_geometry = true;
   ws_->scan = &scan;
-  extractor_.extract(scan, *features_);
+  extractor_.extract(scan, Pose2{}, interlace_motion(scan, T_odom_base), *features_);
   const LocalizationResult r = run(*features_, T_odom_base, nullptr);
   ws_->scan = nullptr;
   return r;
@@ -232,6 +232,19 @@ LocalizationResult Localizer::process_known_pose(const LaserScan& scan, const Po
 LocalizationResult Localizer::process_features(const FeatureSet& features, const Pose2& T_odom_base) {
   ws_->have_geometry = false;
   return run(features, T_odom_base, nullptr);
+}
+
+Pose2 Localizer::interlace_motion(const LaserScan& scan, const Pose2& T_odom_base) const {
+  const double tau_s = scan.geometry.interlace_delay_s;
+  if (tau_s <= 0.0 || !initialized_ || scan_count_ == 0) return {};
+  const double dt_s = 1e-9 * static_cast<double>(scan.stamp_ns - stamp_last_ns_);
+  if (!(dt_s > 0.0) || dt_s > 1.0) return {};  // no rate to go by
+  // The odometry's rate over the last scan interval (its turn errors, a few deg/s, move the
+  // sweeps by hundredths of a degree), over tau, in the laser frame.
+  const Pose2 d = odometry_increment(T_odom_base);
+  const double f = tau_s / dt_s;
+  const Pose2 d_tau{d.x_m * f, d.y_m * f, d.th_rad * f};
+  return params_.T_base_laser.inverse() * d_tau * params_.T_base_laser;
 }
 
 Pose2 Localizer::odometry_increment(const Pose2& T_odom_base) const {
@@ -656,6 +669,7 @@ LocalizationResult Localizer::run(const FeatureSet& fs, const Pose2& T_odom_base
   Workspace& w = *ws_;
   current_fs_ = &fs;
   ++scan_count_;
+  stamp_last_ns_ = fs.stamp_ns;
   LocalizationResult r;
   r.observed = fs.count;
   w.touched_count = 0;

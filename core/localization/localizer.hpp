@@ -212,6 +212,9 @@ class Localizer {
   void predict_scan_to_scan(const FeatureSet& fs, const Pose2& T_odom_base, Pose2& T_pred, Eigen::Matrix3d& P_pred);
   void remember_scan(const FeatureSet& fs);
   Pose2 odometry_increment(const Pose2& T_odom_base) const;
+  /// The odd sweep's pose in the even sweep's frame (laser) for an interlaced scan, from the
+  /// odometry's rate since the last scan; identity when not interlaced or no rate is known.
+  Pose2 interlace_motion(const LaserScan& scan, const Pose2& T_odom_base) const;
   void prepare_observations(const FeatureSet& fs, const Pose2& T_map_base, bool reset_assoc);
   void associate();
   bool concordance(Observation& o, int slot, Association& a);
@@ -247,6 +250,7 @@ class Localizer {
   Pose2 T_odom_last_{};
   Pose2 T_seed_last_round_{};
   Pose2 T_odom_prev_{};
+  std::int64_t stamp_last_ns_ = 0;  // the last scan's time (interlace_motion)
   double rot_scale_ = 1.0, rot_per_m_ = 0.0;
   double cal_aa_ = 0.0, cal_am_ = 0.0, cal_mm_ = 0.0, cal_ay_ = 0.0, cal_my_ = 0.0;
   double trans_scale_ = 1.0, scal_uu_ = 0.0, scal_uv_ = 0.0;

@@ -25,6 +25,8 @@ struct ScanGeometry {
   double range_min_m = 0.0;
   double range_max_m = 0.0;
   double beam_period_s = 0.0;   // time between consecutive beams (motion skew); 0 if unknown
+  double interlace_delay_s = 0.0;  // odd beams swept this long after the even ones (a SICK LMS at
+                                   // 0.5 deg interlaces two 1 deg sweeps); 0 = one sweep
 
   double angle(std::size_t i) const { return angle_min_rad + angle_step_rad * static_cast<double>(i); }
 };

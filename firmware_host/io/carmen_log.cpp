@@ -194,6 +194,8 @@ void CarmenReader::fill_scan(core::LaserScan& scan, std::size_t first, std::size
   scan.geometry.range_min_m = settings_.range_min_m;
   scan.geometry.range_max_m = settings_.no_return_threshold_m;
   scan.geometry.beam_period_s = 0.0;
+  constexpr double kHalfDegreeRad = 0.75 * std::numbers::pi / 180.0;  // between 0.5 and 1 deg
+  scan.geometry.interlace_delay_s = std::abs(step_rad) < kHalfDegreeRad ? settings_.half_degree_interlace_s : 0.0;
   for (std::size_t i = 0; i < n; ++i) {
     const auto [b, e] = tokens_[first + i];
     double r = 0.0;

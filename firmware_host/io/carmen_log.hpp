@@ -38,6 +38,9 @@ struct CarmenSettings {
   double fov_rad = 3.14159265358979323846;  // FLASER beams span 180 deg
   double no_return_threshold_m = 50.0;       // >= this: kBeamNoReturn
   double range_min_m = 0.01;                 // below: kBeamOutOfRange
+  // Scans of 0.5 deg steps or finer are two interlaced sweeps (a SICK LMS 2xx makes its 0.5 deg
+  // mode from two 1 deg sweeps one revolution apart): the odd beams' delay (0 = one sweep).
+  double half_degree_interlace_s = 0.0;
   std::optional<double> laser_offset_x_m;    // nullopt: PARAM line, else file name
 };
 

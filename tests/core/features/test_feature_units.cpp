@@ -258,6 +258,54 @@ TEST_CASE("motion skew is corrected from the motion during the scan", "[features
   CHECK(raw > 5 * corrected);
 }
 
+TEST_CASE("interlaced sweeps are placed in the frame halfway between them", "[features][skew]") {
+  // A SICK LMS at 0.5 deg: even beams from one 1 deg sweep, odd beams from the next, taken while
+  // the robot turned 0.012 rad (0.9 rad/s over 13.3 ms) and moved 1 cm. Corrected, the features
+  // lie on the walls seen from the pose halfway; uncorrected, the two sweeps disagree.
+  Scene s;
+  s.segments.push_back({{4, -5}, {4, 5}});
+  s.segments.push_back({{-4, 3}, {4, 3}});
+  s.segments.push_back({{-4, -3}, {4, -3}});
+  const Pose2 odd_sweep{0.01, 0.0, 0.012};
+  const Pose2 mid = interpolate(Pose2{}, odd_sweep, 0.5);
+  auto scan = std::make_unique<LaserScan>();
+  scan->geometry.angle_min_rad = -kPi / 2;
+  scan->geometry.angle_step_rad = kPi / 360;
+  scan->geometry.range_min_m = 0.01;
+  scan->geometry.range_max_m = 50.0;
+  scan->geometry.interlace_delay_s = 0.0133;
+  scan->beam_count = 360;
+  for (int i = 0; i < 360; ++i) {
+    const Pose2 Ti = i % 2 != 0 ? odd_sweep : Pose2{};
+    const auto h = s.ray_cast(Ti.translation(), Ti.th_rad + scan->geometry.angle(i), 50.0);
+    scan->code[i] = h ? kBeamValid : kBeamNoReturn;
+    scan->range_m[i] = h ? static_cast<float>(h->range_m) : 0.0f;
+  }
+  FeatureParams fp;
+  fp.range_noise_fraction = 0.002;  // SICK-like settings (config/carmen.toml)
+  fp.range_noise_min_m = 0.015;
+  fp.min_points = 3;
+  FeatureExtractor fx(fp);
+  auto fs = std::make_unique<FeatureSet>();
+  auto err = [&](const Pose2& odd, const Pose2& frame) {
+    REQUIRE(fx.extract(*scan, Pose2{}, odd, *fs) == ExtractStatus::kOk);
+    double s2 = 0;
+    for (int k = 0; k < fs->point_count; ++k) s2 += std::pow(s.distance(frame.transform(fs->points[k])), 2);
+    return std::sqrt(s2 / std::max(1, fs->point_count));
+  };
+  const double corrected = err(odd_sweep, mid);
+  const double raw = err(Pose2{}, mid);
+  INFO("point rms corrected " << corrected << " m, uncorrected " << raw << " m");
+  CHECK(corrected < 1e-3);
+  CHECK(raw > 10 * corrected);
+  // No odd sweep given: the points are those of the plain extraction.
+  REQUIRE(fx.extract(*scan, Pose2{}, Pose2{}, *fs) == ExtractStatus::kOk);
+  auto plain = std::make_unique<FeatureSet>();
+  REQUIRE(fx.extract(*scan, *plain) == ExtractStatus::kOk);
+  REQUIRE(plain->point_count == fs->point_count);
+  for (int k = 0; k < fs->point_count; ++k) CHECK((plain->points[k] - fs->points[k]).norm() == 0.0);
+}
+
 TEST_CASE("feature records are consistent", "[features]") {
   Scene s;
   s.segments.push_back({{-3, -2}, {4, -2}});

@@ -128,6 +128,26 @@ TEST_CASE("carmen reader reads gzip by content and applies the beam settings", "
   CHECK(r.scan.geometry.angle_step_rad == Approx(std::numbers::pi / 4));  // CARMEN step 180/n
 }
 
+TEST_CASE("carmen reader marks 0.5 deg scans as interlaced sweeps, 1 deg scans not", "[host][io]") {
+  const fs::path p = temp_file("interlace.clf");
+  write_plain(p, flaser(361, 2.0, "0 0 0 0 0 0", "1.0") + flaser(360, 2.0, "0 0 0 0 0 0", "1.2") +
+                     flaser(181, 2.0, "0 0 0 0 0 0", "1.4") + flaser(180, 2.0, "0 0 0 0 0 0", "1.6"));
+  CarmenSettings s;
+  s.half_degree_interlace_s = 0.0133;
+  CarmenReader reader(s);
+  REQUIRE(reader.open(p));
+  CarmenRecord r;
+  for (const double want : {0.0133, 0.0133, 0.0, 0.0}) {
+    REQUIRE(reader.next(r));
+    INFO(r.scan.beam_count << " beams");
+    CHECK(r.scan.geometry.interlace_delay_s == want);
+  }
+  CarmenReader off{CarmenSettings{}};  // off by default
+  REQUIRE(off.open(p));
+  REQUIRE(off.next(r));
+  CHECK(r.scan.geometry.interlace_delay_s == 0.0);
+}
+
 TEST_CASE("carmen reader reports malformed lines with file and line number and keeps going", "[host][io]") {
   const fs::path p = temp_file("broken.clf");
   write_plain(p,
