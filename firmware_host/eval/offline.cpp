@@ -10,6 +10,8 @@
 #include <ctime>
 #include <memory>
 
+#include "core/localization/odometry_buffer.hpp"
+#include "firmware_host/eval/laser_latency.hpp"
 #include "firmware_host/io/map_export.hpp"
 #include "firmware_host/io/odometry_repair.hpp"
 #include "rt/alloc_counter.hpp"
@@ -99,9 +101,15 @@ bool run_offline(const OfflineOptions& opt, OfflineResult& res) {
   const double cpu0 = thread_cpu_s();
 
   io::OdometryRepair repair;
+  // The (repaired) odometry by time, for looking it up at the scan's measurement time
+  // (laser_latency_s), from the ODOM lines and the laser lines.
+  core::OdometryBuffer odometry(256, 0);
+  LaserLatencyEstimator latency(opt.carmen.laser_latency_max_s, 0.01, 200, opt.carmen.laser_latency_s);
+  const bool learn_latency = opt.carmen.laser_latency_max_s > 0.0;
   while (reader.next(*rec)) {
-    if (rec->kind == io::CarmenKind::kOdom && opt.repair_odometry && !res.known_poses) {
-      repair.on_odom(rec->odom, rec->tv_mps);
+    if (rec->kind == io::CarmenKind::kOdom && !res.known_poses) {
+      if (opt.repair_odometry) repair.on_odom(rec->odom, rec->tv_mps);
+      odometry.push(rec->ipc_timestamp.ns, opt.repair_odometry ? repair.at(rec->odom) : rec->odom);
       continue;
     }
     if (rec->kind != io::CarmenKind::kFlaser && rec->kind != io::CarmenKind::kRobotLaser) continue;
@@ -125,7 +133,15 @@ bool run_offline(const OfflineOptions& opt, OfflineResult& res) {
     // FLASER: odometry in the second triple; ROBOTLASER1: robot pose in the second triple.
     // The localizer gets the repaired odometry (odometry_repair.hpp); trajectory.csv keeps the log's.
     const Pose2 odo = rec->odom;
-    const Pose2 odo_used = opt.repair_odometry ? repair.at(rec->odom) : rec->odom;
+    Pose2 odo_used = opt.repair_odometry ? repair.at(rec->odom) : rec->odom;
+    // The log's own odometry at the scan's stamp (interpolated from the ODOM lines around it) is
+    // a sample too: the ODOM line before the scan may be older than the stamp minus the latency.
+    odometry.push(rec->ipc_timestamp.ns, odo_used);
+    const std::int64_t latency_ns = std::llround(latency.latency_s() * 1e9);
+    if (latency_ns > 0 && !res.known_poses) {
+      Pose2 delayed;
+      if (odometry.lookup(rec->ipc_timestamp.ns - latency_ns, delayed) == core::OdomStatus::kOk) odo_used = delayed;
+    }
     const std::uint64_t a0 = rt::total_allocations();
     const auto t0 = std::chrono::steady_clock::now();
     // Given poses: FLASER's first triple (CARMEN's corrected-pose slot); ROBOTLASER1's robot pose.
@@ -134,6 +150,8 @@ bool run_offline(const OfflineOptions& opt, OfflineResult& res) {
         res.known_poses ? loc->process_known_pose(rec->scan, given) : loc->process(rec->scan, odo_used);
     const auto t1 = std::chrono::steady_clock::now();
     allocations += rt::total_allocations() - a0;
+    if (learn_latency && !res.known_poses)
+      latency.add(rec->ipc_timestamp.ns, r.T_map_base.th_rad, r.status == core::LocStatus::kLocalized, odometry);
     latency_us.push_back(std::chrono::duration<double, std::micro>(t1 - t0).count());
 
     distance_m += (odo.translation() - last_odo.translation()).norm();
@@ -188,6 +206,12 @@ bool run_offline(const OfflineOptions& opt, OfflineResult& res) {
     res.error = opt.log.string() + ": no FLASER or ROBOTLASER1 lines";
     return false;
   }
+  if (learn_latency && !res.known_poses) {
+    char buf[160];
+    std::snprintf(buf, sizeof buf, "laser latency learnt from %d localized scan pairs: %.2f s", latency.pairs(),
+                  latency.latency_s());
+    note(last_t, buf);
+  }
 
   io::RunSummary& s = res.summary;
   s.mode = "offline";
@@ -207,6 +231,8 @@ bool run_offline(const OfflineOptions& opt, OfflineResult& res) {
   s.extra["beam_angles"] =
       opt.carmen.angles == io::BeamAngleConvention::kCarmenStep ? "carmen_step" : "even_spread";
   s.extra["no_return_threshold_m"] = opt.carmen.no_return_threshold_m;
+  s.extra["laser_latency_s"] = latency.latency_s();  // learnt (laser_latency_max_s > 0) or given
+  s.extra["half_degree_interlace_s"] = opt.carmen.half_degree_interlace_s;
   s.extra["prediction_only_scans"] = res.prediction_only;
   s.extra["odometry_steps_reversed"] = repair.reversed_steps();
   res.odometry_steps_reversed = repair.reversed_steps();

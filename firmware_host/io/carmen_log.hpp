@@ -38,6 +38,12 @@ struct CarmenSettings {
   double fov_rad = 3.14159265358979323846;  // FLASER beams span 180 deg
   double no_return_threshold_m = 50.0;       // >= this: kBeamNoReturn
   double range_min_m = 0.01;                 // below: kBeamOutOfRange
+  // A laser line stamped t was measured at the odometry's time t - this (the laser's stamp comes
+  // after the scan's transfer and processing): splam-offline looks the odometry up there.
+  double laser_latency_s = 0.0;
+  // > 0: splam-offline learns the latency in [0, this] from the run (eval/laser_latency.hpp),
+  // starting from laser_latency_s.
+  double laser_latency_max_s = 0.0;
   // Scans of 0.5 deg steps or finer are two interlaced sweeps (a SICK LMS 2xx makes its 0.5 deg
   // mode from two 1 deg sweeps one revolution apart): the odd beams' delay (0 = one sweep).
   double half_degree_interlace_s = 0.0;

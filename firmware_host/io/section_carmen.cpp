@@ -12,6 +12,8 @@ void read_section(TableReader& t, io::CarmenSettings& out) {
   out.angles = angles == "carmen" ? io::BeamAngleConvention::kCarmenStep : io::BeamAngleConvention::kEvenSpread;
   t.get("no_return_threshold_m", out.no_return_threshold_m, 1.0, 1000.0);
   t.get("range_min_m", out.range_min_m, 0.0, 1.0);
+  t.get("laser_latency_s", out.laser_latency_s, 0.0, 1.0);
+  t.get("laser_latency_max_s", out.laser_latency_max_s, 0.0, 0.6);
   t.get("half_degree_interlace_s", out.half_degree_interlace_s, 0.0, 0.1);
   double fov_deg = out.fov_rad * 180.0 / std::numbers::pi;
   t.get("fov_deg", fov_deg, 1.0, 360.0);
