@@ -1,8 +1,8 @@
 // The issue's accuracy limits on real data: splam-offline over ACES and FR079 scored with the
 // relation metric on the local relations (|t2 - t1| <= 10 s). One parameter set for every log: the
-// shipped config/carmen.toml, as splam-offline uses it. A limit not yet met is hidden ("[.limits]":
-// not registered with ctest; run with `build/tests/test_firmware_host_offline "[limits]" -s`) and a
-// regression guard at the figure reached stands in for it, so a change that loses ground fails.
+// shipped config/carmen.toml, as splam-offline uses it. A limit not yet met would be hidden
+// ("[.limits]": not registered with ctest) behind a regression guard at the figure reached; both
+// logs now meet theirs.
 #include <catch2/catch.hpp>
 #include <filesystem>
 
@@ -50,21 +50,17 @@ TEST_CASE("ACES local relations within 0.035 m and 0.33 deg", "[host][offline][d
   const auto r = run_and_score("carmen/aces.clf.gz", "carmen/relations/aces.relations");
   CHECK(r.local.trans_mean_m <= 0.035);
   CHECK(r.local.rot_mean_deg <= 0.33);
-  // Drift (no loop closure yet): measured 0.23 m / 0.77 deg.
+  // Measured 0.0332 m / 0.300 deg. Drift (no loop closure yet): 0.18 m / 0.61 deg (0.23 m /
+  // 0.75 deg before the laser latency was learnt).
   CHECK(r.all.trans_mean_m <= 0.45);
 }
 
-TEST_CASE("FR079 local relations within 0.030 m and 0.38 deg", "[host][offline][data][.limits]") {
+TEST_CASE("FR079 local relations within 0.030 m and 0.38 deg", "[host][offline][data]") {
+  // Measured 0.0247 m / 0.377 deg (0.0255 m / 0.407 deg before the learnt laser latency and the
+  // interlaced sweeps of config/carmen.toml).
   const auto r = run_and_score("carmen/fr079.clf.gz", "carmen/relations/fr079.relations");
   CHECK(r.local.trans_mean_m <= 0.030);
   CHECK(r.local.rot_mean_deg <= 0.38);
-}
-
-TEST_CASE("FR079 regression guard: local relations within 0.032 m and 0.47 deg", "[host][offline][data]") {
-  // Measured 0.0260 m / 0.430 deg (the issue's 0.38 deg is not met yet: the test above).
-  const auto r = run_and_score("carmen/fr079.clf.gz", "carmen/relations/fr079.relations");
-  CHECK(r.local.trans_mean_m <= 0.032);
-  CHECK(r.local.rot_mean_deg <= 0.47);
-  // With the odometry repaired (reversing) the drift is 0.033 m / 0.48 deg; 3.97 m / 12.6 deg before.
+  // With the odometry repaired (reversing) the drift is 0.032 m / 0.43 deg; 3.97 m / 12.6 deg before.
   CHECK(r.all.trans_mean_m <= 0.3);
 }
