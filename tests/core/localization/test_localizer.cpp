@@ -28,6 +28,13 @@ const char* kCorridor = R"({"format": "splam-world/1", "name": "corridor", "star
     {"type": "polyline", "points": [[-40, 0], [40, 0], [40, 2], [-40, 2]], "closed": true}
   ]})";
 
+// A round room (radius 2.5 m) with an opening to the east into a short dead end.
+const char* kRoundRoom = R"({"format": "splam-world/1", "name": "round", "start": {"x": 1.2, "y": 0, "theta": 1.5708},
+  "walls": [{"type": "arc", "center": [0, 0], "radius": 2.5, "start_deg": 20, "end_deg": 340},
+            {"type": "segment", "from": [2.349, 0.855], "to": [4.0, 0.855]},
+            {"type": "segment", "from": [2.349, -0.855], "to": [4.0, -0.855]},
+            {"type": "segment", "from": [4.0, -0.855], "to": [4.0, 0.855]}]})";
+
 struct Rig {
   explicit Rig(const char* world_json, LocalizerParams lp = {}, MapParams mp = {})
       : world(splam::test::load_world(world_json)), loc(FeatureParams{}, lp, mp), fs(std::make_unique<FeatureSet>()) {}
@@ -320,12 +327,7 @@ TEST_CASE("driving round inside a round room with exact odometry keeps the map o
   // A round room (radius 2.5 m, an opening to the east) seen all round: its curve grows past the
   // vertex budget and bends back toward its own start. Extension used to fold the overlap back
   // onto the curve and thin it into chords; the localizer then followed the broken curve.
-  const char* kRound = R"({"format": "splam-world/1", "name": "round", "start": {"x": 1.2, "y": 0, "theta": 1.5708},
-    "walls": [{"type": "arc", "center": [0, 0], "radius": 2.5, "start_deg": 20, "end_deg": 340},
-              {"type": "segment", "from": [2.349, 0.855], "to": [4.0, 0.855]},
-              {"type": "segment", "from": [2.349, -0.855], "to": [4.0, -0.855]},
-              {"type": "segment", "from": [4.0, -0.855], "to": [4.0, 0.855]}]})";
-  const splam::hil::World world = splam::test::load_world(kRound);
+  const splam::hil::World world = splam::test::load_world(kRoundRoom);
   Localizer loc(FeatureParams{}, LocalizerParams{}, MapParams{});
   ScanSpec spec;
   spec.noise_m = 0.01;
@@ -458,12 +460,7 @@ TEST_CASE("a round room seen all round from inside is associated with the pieces
   // it in pieces of at most curve_vertices. Each piece lies wholly inside the observation, so
   // the observation's two ends project onto the same end of a piece: the overlap must come from
   // the piece's own ends (Fig. 5, the case where b or e is an end of the map curve).
-  const char* kRound = R"({"format": "splam-world/1", "name": "round", "start": {"x": 0, "y": 0, "theta": 0},
-    "walls": [{"type": "arc", "center": [0, 0], "radius": 2.5, "start_deg": 20, "end_deg": 340},
-              {"type": "segment", "from": [2.349, 0.855], "to": [4.0, 0.855]},
-              {"type": "segment", "from": [2.349, -0.855], "to": [4.0, -0.855]},
-              {"type": "segment", "from": [4.0, -0.855], "to": [4.0, 0.855]}]})";
-  const splam::hil::World world = splam::test::load_world(kRound);
+  const splam::hil::World world = splam::test::load_world(kRoundRoom);
   Localizer loc(FeatureParams{}, LocalizerParams{}, MapParams{});
   ScanSpec spec;
   spec.noise_m = 0.005;
