@@ -4,8 +4,8 @@
 // config/sim.toml (>= 2% of distance and 1 deg per metre, systematic plus random). The tours'
 // coverage (within 3 m of 80% of the reachable area) is checked by tests/hil_mocks/world. The
 // out-and-back tours are hidden ("[.limits]", not registered with ctest) until the localizer meets
-// them: `build/tests/test_hil_mocks_sim "[limits]"` (seed 1: corridors 0.061 m / 1.26 deg,
-// rotunda lost in the round room and the ring, 2.8 m / 19 deg).
+// them: `build/tests/test_hil_mocks_sim "[limits]"` (seed 1: corridors 0.134 m / 1.07 deg,
+// rotunda 0.178 m / 2.29 deg). Until then a live guard holds what has been reached.
 #include <catch2/catch.hpp>
 #include <filesystem>
 
@@ -70,6 +70,21 @@ TEST_CASE("sim rotunda out-and-back tour: ATE RMSE <= 5 cm, heading <= 1.5 deg",
   CHECK(run.result.distance_m >= 200.0);
   CHECK(run.result.ate_rmse_m <= 0.05);
   CHECK(run.result.max_heading_err_deg <= 1.5);
+}
+
+TEST_CASE("sim out-and-back tours stay within the regression guard, short of the issue's limits", "[sim]") {
+#ifdef SPLAM_SANITIZED
+  splam::test::skip_test("the out-and-back tours are too slow under sanitizers");
+#endif
+  // Seed 1 measured: corridors 0.134 m / 1.07 deg, rotunda 0.178 m / 2.29 deg (before the heading
+  // calibration the rotunda ended 0.96 m / 8.7 deg off).
+  const TourRun corridors = run_config_tour("corridors-tour");
+  CHECK(corridors.result.ate_rmse_m <= 0.2);
+  CHECK(corridors.result.max_heading_err_deg <= 1.5);
+  const TourRun rotunda = run_config_tour("rotunda-tour");
+  CHECK(rotunda.result.ate_rmse_m <= 0.25);
+  CHECK(rotunda.result.max_heading_err_deg <= 3.0);
+  CHECK(rotunda.result.prediction_only <= 20);
 }
 
 TEST_CASE("sim corridors main loop: error at loop closure <= 1 percent of distance", "[sim]") {
