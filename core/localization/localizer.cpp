@@ -888,9 +888,6 @@ void Localizer::update_map(const FeatureSet& fs, const Pose2& T_map_base, Locali
   const bool refine = r.status != LocStatus::kPredictionOnly;
   const Pose2 T_map_laser = T_map_base * params_.T_base_laser;
   const std::span<int> cand{w.candidates.data(), w.candidates.size()};
-  auto touch_once = [&](int slot) {
-    if (w.touched_count < static_cast<int>(w.touched.size())) w.touched[static_cast<std::size_t>(w.touched_count++)] = slot;
-  };
   for (int oi = 0; oi < w.obs_count; ++oi) {
     Observation& o = w.obs[static_cast<std::size_t>(oi)];
     if (!o.usable) continue;
@@ -919,25 +916,21 @@ void Localizer::update_map(const FeatureSet& fs, const Pose2& T_map_base, Locali
         // A column first seen from afar (a few noisy beams: a line) and now seen close as a
         // curve that the line does not fit: the map takes the curve's shape.
         map_.remove(slot);
-        MapStatus st = MapStatus::kOk;
-        const int ns = map_.add_curve(samples, scan_count_, &st);
-        if (ns < 0) {
-          if (st == MapStatus::kFull) r.map_full = true;
-          continue;
-        }
+        const int ns = add_map_curve(samples, r);
+        if (ns < 0) continue;
         r.reshaped++;
-        touch_once(ns);
+        mark_touched(ns);
         continue;
       } else {
         map_.touch(slot, scan_count_);
       }
       if (map_.feature(slot).length_m > len_before + 0.05) r.extended++;
-      touch_once(slot);
+      mark_touched(slot);
       for (int ai = 0; ai < o.assoc_count; ++ai)
         if (ai != best && o.assoc[static_cast<std::size_t>(ai)].points > 0) {
           const int s2 = o.assoc[static_cast<std::size_t>(ai)].slot;
           if (map_.feature(s2).last_scan != scan_count_) map_.touch(s2, scan_count_);
-          touch_once(s2);
+          mark_touched(s2);
         }
       continue;
     }
@@ -974,7 +967,7 @@ void Localizer::update_map(const FeatureSet& fs, const Pose2& T_map_base, Locali
       continue;
     }
     r.added++;
-    touch_once(slot);
+    mark_touched(slot);
     remember_recent(slot);
   }
   for (int i = 0; i < w.touched_count; ++i) {
@@ -988,6 +981,18 @@ bool Localizer::line_is_wrong_shape(const MapFeature& mf, const Feature& f, std:
   if (mf.length_m > f.length_m + params_.reshape_extra_length_m) return false;  // a long wall seen in part
   const double off = rms_to_line(map_points, mf.ends[0], mf.ends[1]);
   return off > params_.reshape_rms_m && off > 3.0 * f.residual_rms_m;
+}
+
+int Localizer::add_map_curve(std::span<const Vec2> points, LocalizationResult& r) {
+  MapStatus st = MapStatus::kOk;
+  const int slot = map_.add_curve(points, scan_count_, &st);
+  if (slot < 0 && st == MapStatus::kFull) r.map_full = true;  // refused: counted by the map, reported here
+  return slot;
+}
+
+void Localizer::mark_touched(int slot) {
+  Workspace& w = *ws_;
+  if (w.touched_count < static_cast<int>(w.touched.size())) w.touched[static_cast<std::size_t>(w.touched_count++)] = slot;
 }
 
 void Localizer::add_unmapped_ends(const Observation& o, LocalizationResult& r) {
@@ -1018,14 +1023,10 @@ void Localizer::add_unmapped_ends(const Observation& o, LocalizationResult& r) {
     const std::span<const Vec2> part = end == 0 ? samples.first(static_cast<std::size_t>(count))
                                                 : samples.last(static_cast<std::size_t>(count));
     if (count < 3 || polyline_length(part) < params_.min_new_feature_length_m) continue;
-    MapStatus st = MapStatus::kOk;
-    const int slot = map_.add_curve(part, scan_count_, &st);
-    if (slot < 0) {
-      if (st == MapStatus::kFull) r.map_full = true;
-      continue;
-    }
+    const int slot = add_map_curve(part, r);
+    if (slot < 0) continue;
     r.added++;
-    if (w.touched_count < static_cast<int>(w.touched.size())) w.touched[static_cast<std::size_t>(w.touched_count++)] = slot;
+    mark_touched(slot);
     remember_recent(slot);
   }
 }

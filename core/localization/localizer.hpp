@@ -228,6 +228,10 @@ class Localizer {
   void check_contradictions(const FeatureSet& fs, const Pose2& T_map_base, LocalizationResult& r);
   void merge_around(int slot, LocalizationResult& r);
   void add_unmapped_ends(const Observation& o, LocalizationResult& r);
+  /// [rt] A new map curve from points (map frame), or -1; a refusal of a full map sets r.map_full.
+  int add_map_curve(std::span<const Vec2> points, LocalizationResult& r);
+  /// [rt] Notes a slot updated or added this scan (merged around after the update).
+  void mark_touched(int slot);
   /// A map line observed as curve f (points map_points, map frame) that it does not fit.
   bool line_is_wrong_shape(const MapFeature& mf, const Feature& f, std::span<const Vec2> map_points) const;
   void remember_recent(int slot);
