@@ -32,7 +32,18 @@ struct Feature {
   double residual_rms_m = 0.0;  // RMS distance of the inliers to the curve
   double length_m = 0.0;
   EndKind end_kind[2] = {EndKind::kWallEnd, EndKind::kWallEnd};  // [0] first_beam end, [1] last
+  // Where the wall really ends, located (sensor frame), for the ends that are: a corner with the
+  // neighbouring feature (the two lines' intersection), or an end the next beam sees past (the
+  // wall end lies between the last beam on the wall and the first past it: their midpoint on the
+  // wall's tangent line). end_sigma_m is its standard deviation along the wall; 0: not located
+  // (an occlusion, the field of view, a grazing view or a wide gap).
+  std::array<Vec2, 2> end_point{Vec2::Zero(), Vec2::Zero()};
+  std::array<float, 2> end_sigma_m{0.0f, 0.0f};
 };
+
+/// [rt] A feature's end (side 0: the first_beam end, 1: the last) and its unit tangent there,
+/// pointing out of the feature.
+void feature_end(const Feature& f, int side, Vec2& end, Vec2& tangent_out);
 
 inline constexpr int kMaxFeatures = 256;
 

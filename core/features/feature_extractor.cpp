@@ -69,6 +69,11 @@ struct FeatureExtractor::Workspace {
   std::array<Refill, kMaxBeams + 1> refill{};
   std::array<std::array<int, 2>, kMaxBeams> refill_lines{};
   BSplineFitWorkspace fit;
+  std::array<int, kMaxBeams> end_owner{};  // 2 * feature + side of the feature ending at a point
+  // Set by extract() for locate_wall_ends (extract_from_points alone has no beam geometry):
+  std::array<std::uint8_t, kMaxBeams> beam_free{};  // 1: the beam saw nothing within free_range_m
+  bool have_rays = false;
+  double angle_min_rad = 0.0, angle_step_rad = 0.0, free_range_m = 0.0;
   int beam_count = 0;
 };
 
@@ -108,9 +113,11 @@ ExtractStatus FeatureExtractor::extract(const LaserScan& scan, const Pose2& moti
   const Pose2 half = interpolate(Pose2{}, odd_sweep, 0.5);
   const Pose2 half_inv = half.inverse();
   int np = 0;
+  Workspace& w = *ws_;
   for (int i = 0; i < nb; ++i) {
-    if (scan.code[i] != kBeamValid) continue;
     const double r = scan.range_m[i];
+    w.beam_free[i] = scan.code[i] == kBeamNoReturn || (scan.code[i] == kBeamValid && r > r_hi);
+    if (scan.code[i] != kBeamValid) continue;
     if (!(r >= r_lo && r <= r_hi)) continue;
     const double a = scan.geometry.angle(static_cast<std::size_t>(i));
     Vec2 p(r * std::cos(a), r * std::sin(a));
@@ -126,7 +133,13 @@ ExtractStatus FeatureExtractor::extract(const LaserScan& scan, const Pose2& moti
     ++np;
   }
   out.point_count = np;
-  return extract_from_points(nb, scan.sequence, out);
+  w.have_rays = true;
+  w.angle_min_rad = scan.geometry.angle_min_rad;
+  w.angle_step_rad = scan.geometry.angle_step_rad;
+  w.free_range_m = r_hi;
+  const ExtractStatus st = extract_from_points(nb, scan.sequence, out);
+  w.have_rays = false;
+  return st;
 }
 
 ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_t sequence, FeatureSet& out) {
@@ -676,7 +689,119 @@ ExtractStatus FeatureExtractor::extract_from_points(int beam_count, std::uint64_
     }
     refill_leftovers(leftover_from, ce, cluster_b, ce);
   }
+  locate_wall_ends(out);
   return status;
+}
+
+namespace {
+
+inline double cross2(const Vec2& a, const Vec2& b) { return a.x() * b.y() - a.y() * b.x(); }
+
+
+/// Where the ray from the sensor through p cuts the line q + mu t: mu, and the range along the
+/// ray; false when the ray runs within asin(min_sin) of the line's direction.
+bool cut_line(const Vec2& p, const Vec2& q, const Vec2& t, double min_sin, double& mu, double& range) {
+  const double r = p.norm();
+  if (r < 1e-9) return false;
+  const Vec2 u = p / r;
+  const double den = cross2(u, t);  // |sin| of the angle between ray and line
+  if (std::abs(den) < min_sin) return false;
+  // lambda u = q + mu t  =>  lambda = cross(q, t) / cross(u, t), mu = cross(q, u) / cross(u, t)
+  range = cross2(q, t) / den;
+  mu = cross2(q, u) / den;
+  return range > 0.0;
+}
+
+}  // namespace
+
+void feature_end(const Feature& f, int side, Vec2& q, Vec2& t_out) {
+  if (side == 0) {
+    q = f.curve.front();
+    t_out = -f.curve.derivative(f.curve.u_min());
+  } else {
+    q = f.curve.back();
+    t_out = f.curve.derivative(f.curve.u_max());
+  }
+  const double n = t_out.norm();
+  t_out = n > 1e-12 ? Vec2(t_out / n) : Vec2::UnitX();
+}
+
+void FeatureExtractor::locate_wall_ends(FeatureSet& out) {
+  Workspace& w = *ws_;
+  const FeatureParams& P = params_;
+  // Which feature ends at each point (corners: the neighbour's end is the next point beyond).
+  std::fill(w.end_owner.begin(), w.end_owner.begin() + out.point_count, -1);
+  for (int i = 0; i < out.count; ++i) {
+    const Feature& f = out.items[static_cast<std::size_t>(i)];
+    w.end_owner[f.first_point] = 2 * i;
+    w.end_owner[f.last_point] = 2 * i + 1;
+  }
+  for (int i = 0; i < out.count; ++i) {
+    Feature& f = out.items[static_cast<std::size_t>(i)];
+    f.end_sigma_m = {0.0f, 0.0f};
+    if (f.curve.empty() || f.length_m < P.wall_end_min_length_m) continue;
+    if (f.kind == FeatureKind::kCurve) {
+      // Circumradius of the ends and the middle: R = abc / (4 area).
+      const Vec2 a = f.curve.front(), b = f.curve.eval(0.5 * (f.curve.u_min() + f.curve.u_max())), c = f.curve.back();
+      const double area2 = std::abs(cross2(b - a, c - a));
+      const double abc = (b - a).norm() * (c - b).norm() * (a - c).norm();
+      if (area2 > 0.0 && abc / (2.0 * area2) < P.wall_end_min_radius_m) continue;
+    }
+    for (int side = 0; side < 2; ++side) {
+      if (f.end_kind[side] == EndKind::kOcclusion) continue;
+      const int k_end = side == 0 ? f.first_point : f.last_point;
+      const int dir = side == 0 ? -1 : +1;
+      const int beam = out.point_beam[k_end];
+      const int j1 = beam + dir;
+      if (j1 < 0 || j1 >= w.beam_count) continue;  // the scan's edge
+      int k_next = -1;
+      for (int s = 1; s <= P.end_search_beams && k_next < 0; ++s) {
+        const int j = beam + dir * s;
+        if (j < 0 || j >= w.beam_count) break;
+        k_next = w.beam_point[j];
+      }
+      Vec2 q, t;
+      feature_end(f, side, q, t);
+      // A corner: the neighbour starts at the next point and turns away.
+      const int owner = k_next >= 0 ? w.end_owner[k_next] : -1;
+      if (owner >= 0 && owner / 2 != i) {
+        const Feature& h = out.items[static_cast<std::size_t>(owner / 2)];
+        Vec2 qh, th;
+        feature_end(h, owner % 2, qh, th);
+        const double sn = cross2(t, th);
+        if (std::abs(sn) >= std::sin(P.corner_min_angle_rad)) {
+          // q + a t = qh + b th
+          const double a = cross2(qh - q, th) / sn;
+          const double b = cross2(qh - q, t) / sn;
+          if (std::abs(a) <= P.corner_max_offset_m && std::abs(b) <= P.corner_max_offset_m) {
+            f.end_point[side] = q + a * t;
+            f.end_sigma_m[side] = static_cast<float>(P.wall_end_sigma_floor_m);
+          }
+          continue;
+        }
+      }
+      // Seen past: the first beam beyond hits something beyond where the wall, going on, would
+      // be, or nothing at all where the wall would be in range.
+      double mu_last = 0.0, r_last = 0.0, mu_next = 0.0, r_next = 0.0;
+      if (!cut_line(out.points[static_cast<std::size_t>(k_end)], q, t, P.wall_end_min_sin, mu_last, r_last)) continue;
+      const int k1 = w.beam_point[j1];
+      if (k1 >= 0) {
+        const Vec2& p_next = out.points[static_cast<std::size_t>(k1)];
+        if (!cut_line(p_next, q, t, P.wall_end_min_sin, mu_next, r_next)) continue;
+        if (p_next.norm() < r_next + std::max(P.wall_end_margin_m, 3.0 * sigma_m(r_next))) continue;
+      } else {
+        if (!w.have_rays || !w.beam_free[j1]) continue;  // an error code: unknown
+        const double a1 = w.angle_min_rad + j1 * w.angle_step_rad;
+        if (!cut_line(Vec2(std::cos(a1), std::sin(a1)), q, t, P.wall_end_min_sin, mu_next, r_next)) continue;
+        if (r_next > w.free_range_m - std::max(P.wall_end_margin_m, 3.0 * sigma_m(r_next))) continue;
+      }
+      const double gap = mu_next - mu_last;
+      if (gap <= 0.0 || gap > P.wall_end_max_gap_m) continue;
+      const double mu = std::max(0.0, 0.5 * (mu_last + mu_next));
+      f.end_point[side] = q + mu * t;
+      f.end_sigma_m[side] = static_cast<float>(std::hypot(gap / std::sqrt(12.0), P.wall_end_sigma_floor_m));
+    }
+  }
 }
 
 }  // namespace splam::core

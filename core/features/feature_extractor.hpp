@@ -49,6 +49,9 @@ class FeatureExtractor {
   struct Workspace;
 
  private:
+  /// [rt] Feature::end_point / end_sigma_m of every feature of out.
+  void locate_wall_ends(FeatureSet& out);
+
   FeatureParams params_;
   std::unique_ptr<Workspace> ws_;
 };

@@ -102,6 +102,24 @@ struct FeatureParams {
   /// marks an occlusion; no valid beam there (no return, out of range) marks the field of view.
   double end_occlusion_margin_m = 0.10;
   int end_search_beams = 3;
+  /// Located wall ends (Feature::end_point): an end the next beam sees past by more than
+  /// max(this, 3 sigma) beyond the wall's tangent line; the gap between the two beams' cuts of
+  /// that line at most wall_end_max_gap_m; beams within asin(wall_end_min_sin) of the wall's
+  /// direction (grazing, a column's silhouette) locate nothing. The standard deviation is that of
+  /// a uniform error over the gap, floored at wall_end_sigma_floor_m.
+  double wall_end_margin_m = 0.05;
+  double wall_end_max_gap_m = 0.25;
+  double wall_end_min_sin = 0.3;
+  double wall_end_sigma_floor_m = 0.01;
+  /// Only features this long, and curves no tighter than this radius (through their ends and
+  /// middle), locate their ends: a column's ends are silhouettes that move with the viewpoint.
+  double wall_end_min_length_m = 0.5;
+  double wall_end_min_radius_m = 1.0;
+  /// A corner: the neighbouring feature's end is the next point beyond, their directions differ
+  /// by at least corner_min_angle_rad and their tangent lines cross within corner_max_offset_m of
+  /// both ends.
+  double corner_min_angle_rad = 0.5;
+  double corner_max_offset_m = 0.15;
 };
 
 }  // namespace splam::core

@@ -91,6 +91,14 @@ struct Localizer::Workspace {
   };
   std::vector<SolverPoint> points;
   int point_count = 0;
+  struct SolverEnd {  // a located wall end of an associated observation
+    Vec2 p_base;
+    Vec2 out_base;  // unit, along the wall away from it
+    double var_m2;  // its variance along the wall
+    int obs;
+  };
+  std::vector<SolverEnd> ends;  // 2 * kMaxFeatures
+  int end_count = 0;
   std::vector<Vec2> map_points;  // scratch: points of one feature in the map frame
   std::vector<Vec2> inliers;
   std::vector<float> beam_range;  // per beam, -1 unknown
@@ -129,6 +137,7 @@ Localizer::Localizer(const FeatureParams& feature_params, const LocalizerParams&
   ws_->obs.resize(kMaxFeatures);
   ws_->candidates.resize(static_cast<std::size_t>(params_.max_candidates) * 4);
   ws_->points.resize(static_cast<std::size_t>(params_.max_points));
+  ws_->ends.resize(2 * static_cast<std::size_t>(kMaxFeatures));
   ws_->map_points.resize(kMaxBeams);
   ws_->inliers.resize(kMaxBeams);
   ws_->beam_range.resize(kMaxBeams);
@@ -570,6 +579,26 @@ int Localizer::solve_pose(const Pose2& T_pred, Pose2& T_est, Eigen::Matrix3d& H_
     }
   }
 
+  // Located wall ends of the associated observations (end_weight > 0).
+  w.end_count = 0;
+  if (params_.end_weight > 0.0) {
+    for (int oi = 0; oi < w.obs_count; ++oi) {
+      const Observation& o = w.obs[static_cast<std::size_t>(oi)];
+      if (o.assoc_count == 0) continue;
+      const Feature& f = fs.items[static_cast<std::size_t>(o.feature)];
+      for (int side = 0; side < 2; ++side) {
+        if (!(f.end_sigma_m[side] > 0.0f)) continue;
+        Vec2 q, t_out;
+        feature_end(f, side, q, t_out);
+        Workspace::SolverEnd& se = w.ends[static_cast<std::size_t>(w.end_count++)];
+        se.p_base = params_.T_base_laser.transform(f.end_point[static_cast<std::size_t>(side)]);
+        se.out_base = params_.T_base_laser.transform(t_out) - params_.T_base_laser.translation();
+        se.var_m2 = static_cast<double>(f.end_sigma_m[side]) * f.end_sigma_m[side];
+        se.obs = oi;
+      }
+    }
+  }
+
   T_est = T_pred;
   double gate = params_.point_gate_m;
   const double L = params_.rotation_scale_m;
@@ -624,10 +653,49 @@ int Localizer::solve_pose(const Pose2& T_pred, Pose2& T_est, Eigen::Matrix3d& H_
     }
     last_support_ = support;
     if (matched < 3) break;
+    // Wall ends against the map's marks (information in m^-2, not in points).
+    Eigen::Matrix3d H_end = Eigen::Matrix3d::Zero();
+    Eigen::Vector3d g_end = Eigen::Vector3d::Zero();
+    const double end_gate = std::max(params_.end_gate_min_m, std::min(params_.end_gate_m, gate));
+    for (int ei = 0; ei < w.end_count; ++ei) {
+      const Workspace::SolverEnd& se = w.ends[static_cast<std::size_t>(ei)];
+      const Observation& o = w.obs[static_cast<std::size_t>(se.obs)];
+      const Vec2 pm(t.x() + c * se.p_base.x() - s * se.p_base.y(), t.y() + s * se.p_base.x() + c * se.p_base.y());
+      const Vec2 out_m(c * se.out_base.x() - s * se.out_base.y(), s * se.out_base.x() + c * se.out_base.y());
+      const EndMark* mark = nullptr;
+      double best = end_gate;
+      for (int ai = 0; ai < o.assoc_count; ++ai) {
+        const int slot = o.assoc[static_cast<std::size_t>(ai)].slot;
+        const int k = am_->find_mark(slot, pm, out_m, end_gate);
+        if (k < 0) continue;
+        const EndMark& m = am_->feature(slot).marks[static_cast<std::size_t>(k)];
+        const double d = (m.p - pm).norm();
+        if (d <= best) {
+          best = d;
+          mark = &m;
+        }
+      }
+      if (!mark) continue;
+      const double r = mark->out.dot(pm - mark->p);
+      const double sigma = std::sqrt(se.var_m2 + 1.0 / mark->weight);
+      const double k_h = params_.end_huber_sigmas * sigma;
+      const double wgt = params_.end_weight / (sigma * sigma) * (std::abs(r) <= k_h ? 1.0 : k_h / std::abs(r));
+      const Eigen::Vector3d J(mark->out.x(), mark->out.y(), mark->out.dot(perp(pm - t)) / L);
+      H_end.noalias() += wgt * J * J.transpose();
+      g_end.noalias() += wgt * r * J;
+    }
     rms = std::sqrt(ss / std::max(wsum, 1e-9));
     // Solve in the directions the matches constrain; the others keep the prediction. The
     // prediction also enters as a prior (odometry is precise over one scan): the MAP estimate.
     // Degeneracy is judged on the geometry (robust weights only), not on the feature ages.
+    // Points are not independent (map and model errors are shared along a wall): their
+    // information is capped at that of independent_points points of point_sigma_m.
+    const double info = 1.0 / (params_.point_sigma_m * params_.point_sigma_m *
+                               std::max(1.0, wsum / params_.independent_points));
+    // The ends in the points' units (what that many points would tell).
+    H.noalias() += H_end / info;
+    g.noalias() += g_end / info;
+    H_geo.noalias() += H_end / info;
     Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(H_geo);
     const Eigen::Vector3d lam = es.eigenvalues();
     const Eigen::Matrix3d V = es.eigenvectors();
@@ -642,10 +710,6 @@ int Localizer::solve_pose(const Pose2& T_pred, Pose2& T_est, Eigen::Matrix3d& H_
     }
     const Eigen::Matrix3d Hc = Pc * H * Pc;
     const Eigen::Vector3d gc = Pc * g;
-    // Points are not independent (map and model errors are shared along a wall): their
-    // information is capped at that of independent_points points of point_sigma_m.
-    const double info = 1.0 / (params_.point_sigma_m * params_.point_sigma_m *
-                               std::max(1.0, wsum / params_.independent_points));
     const Eigen::Vector3d e(T_est.x_m - prior_T_.x_m, T_est.y_m - prior_T_.y_m,
                             L * wrap_angle(T_est.th_rad - prior_T_.th_rad));
     Eigen::Matrix3d A = info * Hc + prior_info_s_;
@@ -918,6 +982,7 @@ void Localizer::update_map(const FeatureSet& fs, const Pose2& T_map_base, Locali
         map_.remove(slot);
         const int ns = add_map_curve(samples, r);
         if (ns < 0) continue;
+        observe_ends(f, ns, T_map_laser);
         r.reshaped++;
         mark_touched(ns);
         continue;
@@ -925,6 +990,7 @@ void Localizer::update_map(const FeatureSet& fs, const Pose2& T_map_base, Locali
         map_.touch(slot, scan_count_);
       }
       if (map_.feature(slot).length_m > len_before + 0.05) r.extended++;
+      observe_ends(f, slot, T_map_laser);
       mark_touched(slot);
       for (int ai = 0; ai < o.assoc_count; ++ai)
         if (ai != best && o.assoc[static_cast<std::size_t>(ai)].points > 0) {
@@ -967,6 +1033,7 @@ void Localizer::update_map(const FeatureSet& fs, const Pose2& T_map_base, Locali
       continue;
     }
     r.added++;
+    observe_ends(f, slot, T_map_laser);
     mark_touched(slot);
     remember_recent(slot);
   }
@@ -976,9 +1043,22 @@ void Localizer::update_map(const FeatureSet& fs, const Pose2& T_map_base, Locali
   }
 }
 
+void Localizer::observe_ends(const Feature& f, int slot, const Pose2& T_map_laser) {
+  for (int side = 0; side < 2; ++side) {
+    if (!(f.end_sigma_m[side] > 0.0f)) continue;
+    Vec2 q, t_out;
+    feature_end(f, side, q, t_out);
+    const Vec2 p_map = T_map_laser.transform(f.end_point[static_cast<std::size_t>(side)]);
+    const Vec2 out_map = T_map_laser.transform(t_out) - T_map_laser.translation();
+    map_.observe_end(slot, p_map, out_map, f.end_sigma_m[side]);
+  }
+}
+
 bool Localizer::line_is_wrong_shape(const MapFeature& mf, const Feature& f, std::span<const Vec2> map_points) const {
   if (mf.kind != MapFeatureKind::kLine || f.kind != FeatureKind::kCurve) return false;
   if (mf.length_m > f.length_m + params_.reshape_extra_length_m) return false;  // a long wall seen in part
+  // A long wall is no column: a curve over it and a corner is a bad segmentation, not its shape.
+  if (mf.length_m > params_.reshape_max_length_m) return false;
   const double off = rms_to_line(map_points, mf.ends[0], mf.ends[1]);
   return off > params_.reshape_rms_m && off > 3.0 * f.residual_rms_m;
 }

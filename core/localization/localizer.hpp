@@ -71,6 +71,14 @@ struct LocalizerParams {
   double max_correction_m = 0.6;   // corrections beyond these are refused (wrong association)
   double max_correction_rad = 0.25;
   double converge_m = 1e-4, converge_rad = 1e-5;
+  // Wall ends (a corner, a door jamb: Feature::end_point) held along the wall to the map's end
+  // marks: the only constraint along a corridor, or round a ring of concentric walls, where the
+  // points on the walls say nothing. An end's information is end_weight / (its sigma^2 + the
+  // mark's); 0 leaves ends out of the solve (marks are still kept in the map).
+  double end_weight = 0.0;
+  double end_gate_m = 0.25;     // an observed end this close to a mark is held to it ...
+  double end_gate_min_m = 0.06; // ... the gate shrinking with the point gate, not below this
+  double end_huber_sigmas = 2.0;  // robust kernel on end residuals, in their sigmas
 
   // Motion noise (standard deviations, per metre travelled / per radian turned). Loose on purpose:
   // the real logs' odometry turns badly (FR079: 2.3 deg per 10 s); tighter values cost accuracy.
@@ -115,6 +123,7 @@ struct LocalizerParams {
                                      // (RMS, and 3x the curve's own fit) from it ...
   double reshape_extra_length_m = 0.3;  // ... and no longer than the curve plus this is replaced
                                         // by the curve (a column first seen from afar as a line)
+  double reshape_max_length_m = 2.0;    // ... when the map line is no longer than this
   double curve_gain_min = 0.05;      // weighted averaging of curves: each vertex moves by 1/(its obs+1), at least this
   double merge_angle_rad = 0.035;    // lines this parallel ...
   double merge_offset_m = 0.05;      // ... and this close ...
@@ -230,6 +239,8 @@ class Localizer {
   void add_unmapped_ends(const Observation& o, LocalizationResult& r);
   /// [rt] A new map curve from points (map frame), or -1; a refusal of a full map sets r.map_full.
   int add_map_curve(std::span<const Vec2> points, LocalizationResult& r);
+  /// [rt] The located wall ends of observation f (laser frame) into the end marks of map slot.
+  void observe_ends(const Feature& f, int slot, const Pose2& T_map_laser);
   /// [rt] Notes a slot updated or added this scan (merged around after the update).
   void mark_touched(int slot);
   /// A map line observed as curve f (points map_points, map frame) that it does not fit.

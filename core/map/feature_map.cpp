@@ -474,6 +474,25 @@ void FeatureMap::merge(int keep, int other) {
     a.residual_sum_sq += b.residual_sum_sq;
     a.residual_count += b.residual_count;
   }
+  // Marks: the merged feature's ends are among the four; finish_shape drops those now inside.
+  for (const EndMark& m : b.marks) {
+    if (m.weight <= 0.0) continue;
+    EndMark* dst = nullptr;
+    for (EndMark& k : a.marks)
+      if (k.weight > 0.0 && k.out.dot(m.out) > 0.8 && (k.p - m.p).norm() < params_.end_mark_tolerance_m) dst = &k;
+    if (!dst)
+      for (EndMark& k : a.marks)
+        if (k.weight <= 0.0 && !dst) dst = &k;
+    if (!dst) continue;
+    if (dst->weight > 0.0) {
+      const double wsum = dst->weight + m.weight;
+      dst->p = (dst->weight * dst->p + m.weight * m.p) / wsum;
+      dst->weight = wsum;
+      dst->observations += m.observations;
+    } else {
+      *dst = m;
+    }
+  }
   a.observations += b.observations;
   a.first_scan = std::min(a.first_scan, b.first_scan);
   a.last_scan = std::max(a.last_scan, b.last_scan);
@@ -517,9 +536,79 @@ void FeatureMap::finish_shape(int slot) {
   }
   f.bb_min = lo;
   f.bb_max = hi;
+  validate_marks(f, poly);
   const double rms = f.residual_count > 0.0 ? std::sqrt(f.residual_sum_sq / f.residual_count) : 0.05;
   f.uncertainty_m = rms / std::sqrt(static_cast<double>(std::max(f.observations, 1)));
   index_insert(slot);
+}
+
+namespace {
+
+/// Arc length from the nearer end of the polyline to p's closest point (0 when p is past an end).
+double inside_by(std::span<const Vec2> poly, const Vec2& p) {
+  const FeatureClosest c = closest_on_polyline(poly, p);
+  if (c.at_end != 0) return 0.0;
+  const double len = polyline_length(poly);
+  return std::min(c.s_m, len - c.s_m);
+}
+
+}  // namespace
+
+void FeatureMap::validate_marks(MapFeature& f, std::span<const Vec2> poly) const {
+  for (EndMark& m : f.marks)
+    if (m.weight > 0.0 && (poly.size() < 2 || inside_by(poly, m.p) > params_.end_mark_tolerance_m)) m = EndMark{};
+}
+
+bool FeatureMap::observe_end(int slot, const Vec2& p, const Vec2& out, double sigma_m) {
+  MapFeature& f = features_[static_cast<std::size_t>(slot)];
+  if (!f.alive || !(sigma_m > 0.0)) return false;
+  const double w_new = 1.0 / (sigma_m * sigma_m);
+  const int k = find_mark(slot, p, out, params_.end_mark_tolerance_m);
+  if (k >= 0) {
+    EndMark& m = f.marks[static_cast<std::size_t>(k)];
+    m.weight = std::min(m.weight, params_.end_mark_observations_cap * w_new);
+    const double wsum = m.weight + w_new;
+    m.p = (m.weight * m.p + w_new * p) / wsum;
+    const Vec2 o = m.weight * m.out + w_new * out;
+    if (o.norm() > 1e-9) m.out = o.normalized();
+    m.weight = wsum;
+    m.observations++;
+    return true;
+  }
+  // A new mark: the feature must end there, and that end must not hold one already.
+  const std::span<const Vec2> poly = polyline(slot);
+  if (poly.size() < 2) return false;
+  const FeatureClosest c = closest_on_polyline(poly, p);
+  const double len = polyline_length(poly);
+  if (c.distance_m > params_.end_mark_tolerance_m || std::min(c.s_m, len - c.s_m) > params_.end_mark_tolerance_m)
+    return false;
+  for (const EndMark& m : f.marks)
+    if (m.weight > 0.0 && m.out.dot(out) > 0.0) return false;
+  for (EndMark& m : f.marks)
+    if (m.weight <= 0.0) {
+      m.p = p;
+      m.out = out.normalized();
+      m.weight = w_new;
+      m.observations = 1;
+      return true;
+    }
+  return false;
+}
+
+int FeatureMap::find_mark(int slot, const Vec2& p, const Vec2& out, double gate_m) const {
+  const MapFeature& f = features_[static_cast<std::size_t>(slot)];
+  int best = -1;
+  double best_d = gate_m;
+  for (int k = 0; k < 2; ++k) {
+    const EndMark& m = f.marks[static_cast<std::size_t>(k)];
+    if (m.weight <= 0.0 || m.out.dot(out) < 0.8) continue;
+    const double d = (m.p - p).norm();
+    if (d <= best_d) {
+      best_d = d;
+      best = k;
+    }
+  }
+  return best;
 }
 
 std::uint32_t FeatureMap::bucket_of(std::int32_t cx, std::int32_t cy) const {

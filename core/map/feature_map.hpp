@@ -38,6 +38,8 @@ struct MapParams {
   int curve_vertices = 128;           // vertices per curve polyline (6.35 m at the 5 cm step)
   double curve_vertex_step_m = 0.05;  // target vertex spacing of a curve polyline
   double line_weight_cap = 3000.0;    // accumulated point weight of a line (older data fades)
+  double end_mark_tolerance_m = 0.2;  // a wall-end mark stays while the feature ends this close to it
+  double end_mark_observations_cap = 50.0;  // a mark averages about this many observations (older fade)
 };
 
 enum class MapFeatureKind : std::uint8_t { kLine, kCurve };
@@ -47,6 +49,15 @@ struct LineMoments {
   double weight = 0.0;
   Vec2 mean{0.0, 0.0};
   double sxx = 0.0, sxy = 0.0, syy = 0.0;  // centred second moments (sums)
+};
+
+/// Where a feature's wall really ends (a corner, a door jamb), averaged over the observations
+/// that located it; the pose solve holds observed wall ends to it along the wall.
+struct EndMark {
+  Vec2 p{0.0, 0.0};      // map frame
+  Vec2 out{1.0, 0.0};    // unit: along the wall, away from it
+  double weight = 0.0;   // sum of 1/sigma^2 of the observations (0: no mark)
+  int observations = 0;
 };
 
 struct MapFeature {
@@ -69,6 +80,8 @@ struct MapFeature {
   int vertex_count = 0;
   double residual_sum_sq = 0.0;  // of all points assigned to it
   double residual_count = 0.0;
+  // At most one mark per end (lines and open curves have two).
+  std::array<EndMark, 2> marks{};
 };
 
 /// A closest point on a feature's polyline.
@@ -128,6 +141,12 @@ class FeatureMap {
   MapStatus update_curve(int slot, std::span<const Vec2> observed, double gain, std::uint64_t scan);
   /// [rt] Counts an observation without changing the shape (e.g. a line observed as a curve).
   void touch(int slot, std::uint64_t scan);
+  /// [rt] A located wall end of the feature (map frame; out: along the wall, away from it;
+  /// sigma: its standard deviation along the wall) averaged into the mark of that end, or a new
+  /// mark when the feature ends within end_mark_tolerance_m of it. False when it fits no end.
+  bool observe_end(int slot, const Vec2& p, const Vec2& out, double sigma_m);
+  /// [rt] The feature's mark facing `out` (within about 37 deg) within gate_m of p, or -1.
+  int find_mark(int slot, const Vec2& p, const Vec2& out, double gate_m) const;
   /// [rt] Records a contradiction (a scan saw through it).
   void contradict(int slot) { features_[static_cast<std::size_t>(slot)].contradictions++; }
   /// [rt] Folds `other` into `keep` (lines: moments and extents; curves: observations only)
@@ -152,6 +171,7 @@ class FeatureMap {
 
   int allocate_slot(MapFeatureKind kind);
   void finish_shape(int slot);          // curve, length, bbox, index from the model
+  void validate_marks(MapFeature& f, std::span<const Vec2> poly) const;  // drop marks it has grown past
   void index_insert(int slot);
   void index_remove(int slot);
   bool index_cell(int slot, std::int32_t cx, std::int32_t cy);

@@ -48,6 +48,14 @@ void read_section(TableReader& t, core::FeatureParams& p) {
   t.get("feature_max_rms_sigmas", p.feature_max_rms_sigmas, 0.0, 100.0);
   t.get("end_occlusion_margin_m", p.end_occlusion_margin_m, 0.0, 10.0);
   t.get("end_search_beams", p.end_search_beams, 1, 100);
+  t.get("wall_end_margin_m", p.wall_end_margin_m, 0.0, 10.0);
+  t.get("wall_end_max_gap_m", p.wall_end_max_gap_m, 0.001, 10.0);
+  t.get("wall_end_min_sin", p.wall_end_min_sin, 0.0, 1.0);
+  t.get("wall_end_sigma_floor_m", p.wall_end_sigma_floor_m, 0.0001, 1.0);
+  t.get("wall_end_min_length_m", p.wall_end_min_length_m, 0.0, 100.0);
+  t.get("wall_end_min_radius_m", p.wall_end_min_radius_m, 0.0, 1e6);
+  t.get("corner_min_angle_rad", p.corner_min_angle_rad, 0.0, 1.58);
+  t.get("corner_max_offset_m", p.corner_max_offset_m, 0.0, 10.0);
 }
 
 }  // namespace splam::host

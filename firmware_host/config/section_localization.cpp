@@ -46,6 +46,11 @@ void read_section(TableReader& t, core::LocalizerParams& p) {
   t.get("recheck_support_ratio", p.recheck_support_ratio, 0.0, 10.0);
   t.get("max_correction_m", p.max_correction_m, 0.0, 10.0);
   t.get("max_correction_rad", p.max_correction_rad, 0.0, 3.15);
+  t.get("end_weight", p.end_weight, 0.0, 100.0);
+  t.get("end_gate_m", p.end_gate_m, 0.001, 5.0);
+  t.get("end_gate_min_m", p.end_gate_min_m, 0.001, 5.0);
+  if (p.end_gate_min_m > p.end_gate_m) t.fail("end_gate_min_m", "must be <= end_gate_m");
+  t.get("end_huber_sigmas", p.end_huber_sigmas, 0.1, 100.0);
 
   t.get("noise_trans_per_m", p.noise_trans_per_m, 0.0, 10.0);
   t.get("noise_rot_per_m", p.noise_rot_per_m, 0.0, 10.0);
@@ -72,6 +77,7 @@ void read_section(TableReader& t, core::LocalizerParams& p) {
   t.get("curve_gain_min", p.curve_gain_min, 0.0, 1.0);
   t.get("reshape_rms_m", p.reshape_rms_m, 0.0, 1.0);
   t.get("reshape_extra_length_m", p.reshape_extra_length_m, 0.0, 100.0);
+  t.get("reshape_max_length_m", p.reshape_max_length_m, 0.0, 100.0);
   t.get("merge_angle_rad", p.merge_angle_rad, 0.0, 1.0);
   t.get("merge_offset_m", p.merge_offset_m, 0.0, 5.0);
   t.get("merge_gap_m", p.merge_gap_m, 0.0, 10.0);

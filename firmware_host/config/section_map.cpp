@@ -13,6 +13,8 @@ void read_section(TableReader& t, core::MapParams& p) {
   t.get("curve_vertices", p.curve_vertices, 4, 4096);
   t.get("curve_vertex_step_m", p.curve_vertex_step_m, 0.005, 10.0);
   t.get("line_weight_cap", p.line_weight_cap, 1.0, 1e9);
+  t.get("end_mark_tolerance_m", p.end_mark_tolerance_m, 0.0, 10.0);
+  t.get("end_mark_observations_cap", p.end_mark_observations_cap, 1.0, 1e9);
 }
 
 }  // namespace splam::host
