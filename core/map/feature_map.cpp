@@ -451,6 +451,18 @@ void FeatureMap::touch(int slot, std::uint64_t scan) {
   f.last_scan = scan;
 }
 
+namespace {
+
+/// Arc length from the nearer end of the polyline to p's closest point (0 when p is past an end).
+double inside_by(std::span<const Vec2> poly, const Vec2& p) {
+  const FeatureClosest c = closest_on_polyline(poly, p);
+  if (c.at_end != 0) return 0.0;
+  const double len = polyline_length(poly);
+  return std::min(c.s_m, len - c.s_m);
+}
+
+}  // namespace
+
 void FeatureMap::merge(int keep, int other) {
   if (keep == other) return;
   MapFeature& a = features_[static_cast<std::size_t>(keep)];
@@ -474,9 +486,12 @@ void FeatureMap::merge(int keep, int other) {
     a.residual_sum_sq += b.residual_sum_sq;
     a.residual_count += b.residual_count;
   }
-  // Marks: the merged feature's ends are among the four; finish_shape drops those now inside.
+  // Marks: the merged feature's ends are among the four. Those now inside (the jambs between two
+  // merged pieces) go first, or they would hold both slots and the outer marks of b be lost.
+  const std::span<const Vec2> merged = polyline(keep);
+  validate_marks(a, merged);
   for (const EndMark& m : b.marks) {
-    if (m.weight <= 0.0) continue;
+    if (m.weight <= 0.0 || merged.size() < 2 || inside_by(merged, m.p) > params_.end_mark_tolerance_m) continue;
     EndMark* dst = nullptr;
     for (EndMark& k : a.marks)
       if (k.weight > 0.0 && k.out.dot(m.out) > 0.8 && (k.p - m.p).norm() < params_.end_mark_tolerance_m) dst = &k;
@@ -541,18 +556,6 @@ void FeatureMap::finish_shape(int slot) {
   f.uncertainty_m = rms / std::sqrt(static_cast<double>(std::max(f.observations, 1)));
   index_insert(slot);
 }
-
-namespace {
-
-/// Arc length from the nearer end of the polyline to p's closest point (0 when p is past an end).
-double inside_by(std::span<const Vec2> poly, const Vec2& p) {
-  const FeatureClosest c = closest_on_polyline(poly, p);
-  if (c.at_end != 0) return 0.0;
-  const double len = polyline_length(poly);
-  return std::min(c.s_m, len - c.s_m);
-}
-
-}  // namespace
 
 void FeatureMap::validate_marks(MapFeature& f, std::span<const Vec2> poly) const {
   for (EndMark& m : f.marks)
