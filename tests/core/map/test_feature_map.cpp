@@ -237,3 +237,126 @@ TEST_CASE("merging two overlapping lines keeps one with both extents", "[core][m
   CHECK(map.query_box({4.5, -0.5}, {4.6, 0.5}, out) == 1);
   CHECK(out[0] == a);
 }
+
+// End marks (EndMark, observe_end / find_mark): where walls really end, kept on map features.
+
+TEST_CASE("an end observed near a line's end makes a mark and repeated observations average it", "[core][map][ends]") {
+  FeatureMap map;
+  const int s = map.add_line(line_points({0, 0}, {3, 0}, 60), 1);
+  REQUIRE(s >= 0);
+  const Vec2 out(1.0, 0.0);
+  // A first observation 5 cm short of the line's end (within end_mark_tolerance_m): a new mark.
+  REQUIRE(map.observe_end(s, {2.95, 0.01}, out, 0.02));
+  const MapFeature& f = map.feature(s);
+  int marks = 0;
+  for (const EndMark& m : f.marks) marks += m.weight > 0.0;
+  CHECK(marks == 1);
+  const int k = map.find_mark(s, {2.95, 0.0}, out, 0.1);
+  REQUIRE(k >= 0);
+  CHECK(f.marks[k].observations == 1);
+  CHECK((f.marks[k].p - Vec2(2.95, 0.01)).norm() < 1e-9);
+  // Observations scattered about x = 3.0 with equal sigmas: the mark converges to their mean.
+  std::mt19937 rng(5);
+  std::normal_distribution<double> nd(0.0, 0.02);
+  double sx = 2.95, sy = 0.01;
+  const int n = 30;  // below end_mark_observations_cap: a plain weighted mean
+  for (int i = 1; i < n; ++i) {
+    const Vec2 p(3.0 + nd(rng), 0.3 * nd(rng));
+    sx += p.x();
+    sy += p.y();
+    REQUIRE(map.observe_end(s, p, out, 0.02));
+  }
+  CHECK(f.marks[k].observations == n);
+  CHECK(f.marks[k].p.x() == Approx(sx / n).margin(1e-9));
+  CHECK(f.marks[k].p.y() == Approx(sy / n).margin(1e-9));
+  CHECK(f.marks[k].weight == Approx(n / (0.02 * 0.02)).epsilon(1e-9));
+  marks = 0;
+  for (const EndMark& m : f.marks) marks += m.weight > 0.0;
+  CHECK(marks == 1);
+}
+
+TEST_CASE("an end observed in the middle of a line or off it makes no mark", "[core][map][ends]") {
+  FeatureMap map;
+  const int s = map.add_line(line_points({0, 0}, {3, 0}, 60), 1);
+  REQUIRE(s >= 0);
+  CHECK_FALSE(map.observe_end(s, {1.5, 0.0}, {1.0, 0.0}, 0.02));   // the middle
+  CHECK_FALSE(map.observe_end(s, {2.7, 0.0}, {1.0, 0.0}, 0.02));   // 0.3 m short of the end
+  CHECK_FALSE(map.observe_end(s, {3.0, 0.5}, {1.0, 0.0}, 0.02));   // off the line
+  CHECK_FALSE(map.observe_end(s, {3.0, 0.0}, {1.0, 0.0}, 0.0));    // no sigma: not located
+  for (const EndMark& m : map.feature(s).marks) CHECK(m.weight == 0.0);
+  // One mark per end: a second mark facing the same way is refused, the other end takes one.
+  REQUIRE(map.observe_end(s, {3.0, 0.0}, {1.0, 0.0}, 0.02));
+  // An end facing +x near the start: that way is marked already (at the other end).
+  CHECK_FALSE(map.observe_end(s, {0.1, 0.0}, {1.0, 0.0}, 0.02));
+  REQUIRE(map.observe_end(s, {0.0, 0.0}, {-1.0, 0.0}, 0.02));
+  int marks = 0;
+  for (const EndMark& m : map.feature(s).marks) marks += m.weight > 0.0;
+  CHECK(marks == 2);
+}
+
+TEST_CASE("a line extended well past its end mark drops the mark", "[core][map][ends]") {
+  FeatureMap map;
+  const int s = map.add_line(line_points({0, 0}, {3, 0}, 60), 1);
+  REQUIRE(s >= 0);
+  REQUIRE(map.observe_end(s, {3.0, 0.0}, {1.0, 0.0}, 0.02));
+  REQUIRE(map.observe_end(s, {0.0, 0.0}, {-1.0, 0.0}, 0.02));
+  // Grown by 10 cm (within end_mark_tolerance_m): both marks stay.
+  REQUIRE(map.update_line(s, line_points({2.0, 0}, {3.1, 0}, 30), 2) == MapStatus::kOk);
+  CHECK(map.find_mark(s, {3.0, 0.0}, {1.0, 0.0}, 0.05) >= 0);
+  CHECK(map.find_mark(s, {0.0, 0.0}, {-1.0, 0.0}, 0.05) >= 0);
+  // Grown by a metre past it: the wall did not end there; the mark goes, the other stays.
+  REQUIRE(map.update_line(s, line_points({2.0, 0}, {4.0, 0}, 50), 3) == MapStatus::kOk);
+  CHECK(map.find_mark(s, {3.0, 0.0}, {1.0, 0.0}, 0.5) < 0);
+  CHECK(map.find_mark(s, {0.0, 0.0}, {-1.0, 0.0}, 0.05) >= 0);
+  // The new end can hold a mark again.
+  CHECK(map.observe_end(s, {4.0, 0.0}, {1.0, 0.0}, 0.02));
+}
+
+TEST_CASE("find_mark respects the direction and the gate", "[core][map][ends]") {
+  FeatureMap map;
+  const int s = map.add_line(line_points({0, 0}, {3, 0}, 60), 1);
+  REQUIRE(s >= 0);
+  REQUIRE(map.observe_end(s, {3.0, 0.0}, {1.0, 0.0}, 0.02));
+  CHECK(map.find_mark(s, {3.05, 0.0}, {1.0, 0.0}, 0.1) >= 0);
+  CHECK(map.find_mark(s, {3.05, 0.0}, {1.0, 0.0}, 0.04) < 0);   // outside the gate
+  CHECK(map.find_mark(s, {3.0, 0.0}, {-1.0, 0.0}, 0.1) < 0);    // facing the other way
+  CHECK(map.find_mark(s, {3.0, 0.0}, {0.0, 1.0}, 0.1) < 0);     // across
+  // Within about 37 deg of the mark's direction it still matches.
+  CHECK(map.find_mark(s, {3.0, 0.0}, Vec2(std::cos(0.5), std::sin(0.5)), 0.1) >= 0);
+  CHECK(map.find_mark(s, {3.0, 0.0}, Vec2(std::cos(0.75), std::sin(0.75)), 0.1) < 0);
+}
+
+TEST_CASE("merging two collinear lines keeps their outer end marks", "[core][map][ends]") {
+  // Two pieces of one wall either side of a doorway, each with both jambs marked; merged (as the
+  // localizer may merge collinear lines), the marks at the merged line's ends must survive.
+  FeatureMap map;
+  const int a = map.add_line(line_points({0, 0}, {3, 0}, 60), 1);
+  const int b = map.add_line(line_points({4, 0}, {6, 0}, 40), 1);
+  REQUIRE(map.observe_end(a, {0.0, 0.0}, {-1.0, 0.0}, 0.02));
+  REQUIRE(map.observe_end(a, {3.0, 0.0}, {1.0, 0.0}, 0.02));
+  REQUIRE(map.observe_end(b, {4.0, 0.0}, {-1.0, 0.0}, 0.02));
+  REQUIRE(map.observe_end(b, {6.0, 0.0}, {1.0, 0.0}, 0.02));
+  map.merge(a, b);
+  REQUIRE(map.size() == 1);
+  CHECK(map.find_mark(a, {0.0, 0.0}, {-1.0, 0.0}, 0.05) >= 0);
+  CHECK(map.find_mark(a, {6.0, 0.0}, {1.0, 0.0}, 0.05) >= 0);
+  // The jambs now inside the merged line are gone.
+  CHECK(map.find_mark(a, {3.0, 0.0}, {1.0, 0.0}, 0.5) < 0);
+  CHECK(map.find_mark(a, {4.0, 0.0}, {-1.0, 0.0}, 0.5) < 0);
+}
+
+TEST_CASE("merging a line into one marked at the same end averages the two marks", "[core][map][ends]") {
+  FeatureMap map;
+  const int a = map.add_line(line_points({0, 0}, {3, 0}, 60), 1);
+  const int b = map.add_line(line_points({1, 0}, {3.02, 0}, 40), 1);
+  REQUIRE(map.observe_end(a, {0.0, 0.0}, {-1.0, 0.0}, 0.02));
+  REQUIRE(map.observe_end(a, {3.0, 0.0}, {1.0, 0.0}, 0.02));
+  REQUIRE(map.observe_end(b, {3.02, 0.0}, {1.0, 0.0}, 0.02));
+  map.merge(a, b);
+  REQUIRE(map.size() == 1);
+  const int k = map.find_mark(a, {3.0, 0.0}, {1.0, 0.0}, 0.05);
+  REQUIRE(k >= 0);
+  CHECK(map.feature(a).marks[k].observations == 2);
+  CHECK(map.feature(a).marks[k].p.x() == Approx(3.01).margin(1e-6));
+  CHECK(map.find_mark(a, {0.0, 0.0}, {-1.0, 0.0}, 0.05) >= 0);
+}
