@@ -1,5 +1,6 @@
 #include <catch2/catch.hpp>
 #include <memory>
+#include <numbers>
 #include <random>
 #include <utility>
 #include <vector>
@@ -498,4 +499,73 @@ TEST_CASE("a round room seen all round from inside is associated with the pieces
   }
   CHECK(localized == 5);
   CHECK(max_err < 0.02);
+}
+
+namespace {
+
+// A straight corridor 2 m wide with staggered 0.9 m doorways into rooms (back walls 1.5 m behind):
+// along it only the doorways' jambs say where the robot is.
+const char* kDoorCorridor = R"({"format": "splam-world/1", "name": "door-corridor", "start": {"x": 0, "y": 1, "theta": 0},
+  "walls": [
+    {"type": "segment", "from": [-10, 0], "to": [2, 0]},
+    {"type": "segment", "from": [2.9, 0], "to": [6, 0]},
+    {"type": "segment", "from": [6.9, 0], "to": [10, 0]},
+    {"type": "segment", "from": [10.9, 0], "to": [14, 0]},
+    {"type": "segment", "from": [14.9, 0], "to": [30, 0]},
+    {"type": "segment", "from": [-10, 2], "to": [4, 2]},
+    {"type": "segment", "from": [4.9, 2], "to": [8, 2]},
+    {"type": "segment", "from": [8.9, 2], "to": [12, 2]},
+    {"type": "segment", "from": [12.9, 2], "to": [16, 2]},
+    {"type": "segment", "from": [16.9, 2], "to": [30, 2]},
+    {"type": "polyline", "points": [[-10, -1.5], [30, -1.5], [30, 3.5], [-10, 3.5]], "closed": true}
+  ]})";
+
+// Drives 15 m down the door corridor with odometry 5 % long and sim.toml's random motion noise;
+// returns the along-track error at the end.
+double door_corridor_along_error(unsigned seed, double end_weight) {
+  LocalizerParams lp;
+  lp.end_weight = end_weight;
+  const splam::hil::World world = splam::test::load_world(kDoorCorridor);
+  Localizer loc(FeatureParams{}, lp, MapParams{});
+  ScanSpec spec;
+  spec.noise_m = 0.005;
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  Pose2 truth{0.0, 1.0, 0.0};
+  Pose2 odo{};
+  loc.reset(truth);
+  loc.process(ray_scan(world, truth, spec, &rng), odo);
+  const double ds = 0.05;
+  for (int k = 0; k < 300; ++k) {
+    // A gentle weave (+-3 deg, a few cm across) so the heading is not constant.
+    const double dth = 0.05 * (std::sin(2.0 * std::numbers::pi * (k + 1) / 100.0) - std::sin(2.0 * std::numbers::pi * k / 100.0));
+    truth = truth * Pose2{ds, 0.0, dth};
+    // sim.toml: trans_noise 0.01 m/sqrt(m), rot_noise 0.0087 rad/sqrt(m) and 0.01 rad/sqrt(rad).
+    const double odo_ds = ds * 1.05 + 0.01 * std::sqrt(ds) * n01(rng);
+    const double odo_dth = dth + std::sqrt(0.0087 * 0.0087 * ds + 0.01 * 0.01 * std::abs(dth)) * n01(rng);
+    odo = odo * Pose2{odo_ds, 0.0, odo_dth};
+    loc.process(ray_scan(world, truth, spec, &rng), odo);
+  }
+  const Pose2 est = loc.pose();
+  // Along the corridor (x): the direction the walls leave to the odometry and the ends.
+  return std::abs(est.x_m - truth.x_m);
+}
+
+}  // namespace
+
+TEST_CASE("along a corridor with doorways the located wall ends hold the along-track error", "[core][localization][ends]") {
+  double worst_on = 0.0, best_off = 1e9;
+  for (unsigned seed : {1u, 2u, 3u}) {
+    const double on = door_corridor_along_error(seed, 0.3);
+    const double off = door_corridor_along_error(seed, 0.0);
+    INFO("seed " << seed << " along error with ends " << on << " without " << off);
+    CHECK(on < 0.05);
+    worst_on = std::max(worst_on, on);
+    best_off = std::min(best_off, off);
+  }
+  // Measured over seeds 1-8: with ends 2.7-3.5 cm, without 0.71-0.78 m (the 5 % scale error).
+  INFO("worst with ends " << worst_on << ", best without " << best_off);
+  CHECK(worst_on < 0.05);
+  CHECK(best_off > 0.4);
+  CHECK(best_off > 8.0 * worst_on);
 }
