@@ -116,7 +116,9 @@ ExtractStatus FeatureExtractor::extract(const LaserScan& scan, const Pose2& moti
   Workspace& w = *ws_;
   for (int i = 0; i < nb; ++i) {
     const double r = scan.range_m[i];
-    w.beam_free[i] = scan.code[i] == kBeamNoReturn || (scan.code[i] == kBeamValid && r > r_hi);
+    // Free: nothing hit, or a return past the range used (the URG codes one past dmax kBeamOutOfRange).
+    w.beam_free[i] = scan.code[i] == kBeamNoReturn ||
+                     ((scan.code[i] == kBeamValid || scan.code[i] == kBeamOutOfRange) && r > r_hi);
     if (scan.code[i] != kBeamValid) continue;
     if (!(r >= r_lo && r <= r_hi)) continue;
     const double a = scan.geometry.angle(static_cast<std::size_t>(i));

@@ -240,3 +240,31 @@ TEST_CASE("wall ends: a grazing wall whose cluster breaks has no located end at 
   // The test is about breaks: the scene must produce at least one.
   CHECK(breaks >= 1);
 }
+
+TEST_CASE("wall ends: a jamb whose next beam returns beyond the sensor's range is located", "[features][ends]") {
+  // The URG driver codes a reading past dmax kBeamOutOfRange and keeps its range: the beam saw
+  // past the wall's line as surely as a no-return beam does.
+  const Scene s = doorway_scene(false);
+  EndRig rig;
+  rig.extract(s);
+  int relabelled = 0;
+  for (int i = 0; i < 682; ++i)
+    if (rig.scan->code[i] == kBeamNoReturn) {
+      rig.scan->code[i] = kBeamOutOfRange;
+      rig.scan->range_m[i] = 6.0f;
+      ++relabelled;
+    }
+  REQUIRE(relabelled > 50);
+  REQUIRE(rig.fx->extract(*rig.scan, *rig.fs) == ExtractStatus::kOk);
+  for (int e = 0; e < 2; ++e) {
+    const auto on = rig.features_on(e);
+    REQUIRE(on.size() == 1);
+    const Feature& F = rig.item(on[0]);
+    for (const Vec2& truth : {s.segments[e].a, s.segments[e].b}) {
+      const int side = side_near(F, truth);
+      INFO("wall " << e << " end at x " << truth.x());
+      CHECK(F.end_sigma_m[side] > 0.0f);
+      CHECK((F.end_point[static_cast<std::size_t>(side)] - truth).norm() < 0.015);
+    }
+  }
+}
