@@ -298,3 +298,81 @@ TEST_CASE("wall ends: at the simulator's 1 percent range noise the doorway's jam
     CHECK(within >= 0.95 * located);
   }
 }
+
+TEST_CASE("wall ends: located jambs are unbiased over the beams' phase", "[features][ends]") {
+  // The end is put midway between the last beam on the wall and the first past it: over scenes
+  // shifted by fractions of the beam spacing the signed error along the wall averages out
+  // (taking the last beam on the wall instead would put it about half a gap inside).
+  double sum = 0.0, worst = 0.0;
+  int n = 0;
+  for (int k = 0; k < 20; ++k) {
+    const double dx = 0.001 * k;
+    Scene s = doorway_scene(true);
+    for (auto& seg : s.segments) {
+      seg.a.x() += dx;
+      seg.b.x() += dx;
+    }
+    EndRig rig;
+    rig.extract(s);
+    for (int e = 0; e < 2; ++e) {
+      const auto on = rig.features_on(e);
+      REQUIRE(on.size() == 1);
+      const Feature& F = rig.item(on[0]);
+      for (const Vec2& truth : {s.segments[e].a, s.segments[e].b}) {
+        const int side = side_near(F, truth);
+        REQUIRE(F.end_sigma_m[side] > 0.0f);
+        Vec2 q, t_out;
+        feature_end(F, side, q, t_out);
+        const double signed_along = (F.end_point[static_cast<std::size_t>(side)] - truth).dot(t_out);
+        sum += signed_along;
+        worst = std::max(worst, std::abs(signed_along));
+        ++n;
+      }
+    }
+  }
+  INFO("mean signed error " << sum / n << " worst " << worst << " over " << n);
+  CHECK(std::abs(sum / n) < 0.002);
+  CHECK(worst < 0.015);
+}
+
+TEST_CASE("wall ends: each refusal holds alone", "[features][ends]") {
+  // The rules overlap (a column's silhouette is also a grazing view and a wide gap along its
+  // tangent): each is checked with the others relaxed.
+  SECTION("the column radius") {
+    Scene s;
+    s.segments.push_back({{3.5, -3.0}, {3.5, 3.0}});
+    s.ellipses.push_back({{1.5, 0.0}, 0.25, 0.25, 0});
+    auto located_on_column = [&](const FeatureParams& p) {
+      EndRig rig(p);
+      rig.extract(s);
+      int located = 0;
+      for (int f : rig.features_on(1))
+        located += (rig.item(f).end_sigma_m[0] > 0.0f) + (rig.item(f).end_sigma_m[1] > 0.0f);
+      return located;
+    };
+    FeatureParams p;
+    p.wall_end_min_sin = 0.0;
+    p.wall_end_max_gap_m = 10.0;
+    CHECK(located_on_column(p) == 0);
+  }
+  SECTION("the grazing margin") {
+    Scene s;
+    s.segments.push_back({{0.3, 0.3}, {5.2, 0.3}});
+    auto located_at_breaks = [&](const FeatureParams& p) {
+      EndRig rig(p);
+      rig.extract(s);
+      int located = 0;
+      for (int f : rig.features_on(0))
+        for (int side = 0; side < 2; ++side) {
+          const Feature& F = rig.item(f);
+          const int next = (side == 0 ? F.first_beam : F.last_beam) + (side == 0 ? -1 : 1);
+          if (next >= 0 && next < 682 && rig.hit[next] == 0) located += F.end_sigma_m[side] > 0.0f;
+        }
+      return located;
+    };
+    FeatureParams p;
+    p.wall_end_min_sin = 0.0;      // the beams at the break run within 5 deg of the wall ...
+    p.wall_end_max_gap_m = 10.0;   // ... and tens of cm apart along it
+    CHECK(located_at_breaks(p) == 0);
+  }
+}
