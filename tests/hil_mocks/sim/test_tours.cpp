@@ -3,9 +3,11 @@
 // the loop closes <= 1% of the distance), with the odometry error and the localizer settings of
 // config/sim.toml (>= 2% of distance and 1 deg per metre, systematic plus random). The tours'
 // coverage (within 3 m of 80% of the reachable area) is checked by tests/hil_mocks/world. The
-// out-and-back tours are hidden ("[.limits]", not registered with ctest) until the localizer meets
-// them: `build/tests/test_hil_mocks_sim "[limits]"` (seed 1: corridors 0.134 m / 1.07 deg,
-// rotunda 0.178 m / 2.29 deg). Until then a live guard holds what has been reached.
+// corridors tour (seed 1) meets the limits since the wall-end constraints and the P3DX's motion
+// noise (0.036 m / 0.39 deg; 5 of seeds 1-8 meet them, see the README). The rotunda tour is hidden
+// ("[.limits]", not registered with ctest) until the localizer meets it:
+// `build/tests/test_hil_mocks_sim "[limits]"` (seed 1: 0.182 m / 2.56 deg). Until then a live
+// guard holds what has been reached.
 #include <catch2/catch.hpp>
 #include <filesystem>
 
@@ -58,7 +60,10 @@ TourRun run_config_tour(const std::string& tour_name) {
 
 }  // namespace
 
-TEST_CASE("sim corridors out-and-back tour: ATE RMSE <= 5 cm, heading <= 1.5 deg", "[sim][.limits]") {
+TEST_CASE("sim corridors out-and-back tour: ATE RMSE <= 5 cm, heading <= 1.5 deg", "[sim][limits]") {
+#ifdef SPLAM_SANITIZED
+  splam::test::skip_test("the out-and-back tours are too slow under sanitizers");
+#endif
   const TourRun run = run_config_tour("corridors-tour");
   CHECK(run.result.distance_m >= 200.0);
   CHECK(run.result.ate_rmse_m <= 0.05);
@@ -72,15 +77,12 @@ TEST_CASE("sim rotunda out-and-back tour: ATE RMSE <= 5 cm, heading <= 1.5 deg",
   CHECK(run.result.max_heading_err_deg <= 1.5);
 }
 
-TEST_CASE("sim out-and-back tours stay within the regression guard, short of the issue's limits", "[sim]") {
+TEST_CASE("sim rotunda out-and-back tour stays within the regression guard, short of the issue's limits", "[sim]") {
 #ifdef SPLAM_SANITIZED
   splam::test::skip_test("the out-and-back tours are too slow under sanitizers");
 #endif
-  // Seed 1 measured: corridors 0.134 m / 1.07 deg, rotunda 0.178 m / 2.29 deg (before the heading
-  // calibration the rotunda ended 0.96 m / 8.7 deg off).
-  const TourRun corridors = run_config_tour("corridors-tour");
-  CHECK(corridors.result.ate_rmse_m <= 0.2);
-  CHECK(corridors.result.max_heading_err_deg <= 1.5);
+  // Seed 1 measured: 0.182 m / 2.56 deg (0.178 m / 2.29 deg before the wall ends; before the
+  // heading calibration the rotunda ended 0.96 m / 8.7 deg off).
   const TourRun rotunda = run_config_tour("rotunda-tour");
   CHECK(rotunda.result.ate_rmse_m <= 0.25);
   CHECK(rotunda.result.max_heading_err_deg <= 3.0);
