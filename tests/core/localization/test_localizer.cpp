@@ -569,3 +569,78 @@ TEST_CASE("along a corridor with doorways the located wall ends hold the along-t
   CHECK(best_off > 0.4);
   CHECK(best_off > 8.0 * worst_on);
 }
+
+namespace {
+
+// A feature over the sensor-frame points of a polyline path (5 cm apart), in beam order: a line
+// (two control points) or a cubic B-spline through the path.
+void push_path_feature(FeatureSet& fs, std::span<const Vec2> path, FeatureKind kind, double rms_m) {
+  Feature& f = fs.items[static_cast<std::size_t>(fs.count++)];
+  f.kind = kind;
+  f.first_point = fs.point_count;
+  for (std::size_t i = 0; i + 1 < path.size(); ++i) {
+    const double len = (path[i + 1] - path[i]).norm();
+    const int n = static_cast<int>(std::round(len / 0.05));
+    for (int k = (i == 0 ? 0 : 1); k <= n; ++k) {
+      const Vec2 p = path[i] + (path[i + 1] - path[i]) * (static_cast<double>(k) / n);
+      const int j = fs.point_count++;
+      fs.points[static_cast<std::size_t>(j)] = p;
+      fs.point_beam[static_cast<std::size_t>(j)] = static_cast<std::int16_t>(j);
+      fs.point_range_m[static_cast<std::size_t>(j)] = static_cast<float>(p.norm());
+    }
+  }
+  f.last_point = fs.point_count - 1;
+  f.first_beam = f.first_point;
+  f.last_beam = f.last_point;
+  f.point_count = f.last_point - f.first_point + 1;
+  if (kind == FeatureKind::kLine) {
+    f.curve = BSpline2::line(path.front(), path.back());
+  } else {
+    std::vector<Vec2> cps;
+    for (int k = f.first_point; k <= f.last_point; k += 10) cps.push_back(fs.points[static_cast<std::size_t>(k)]);
+    cps.push_back(fs.points[static_cast<std::size_t>(f.last_point)]);
+    REQUIRE(f.curve.assign_uniform(3, cps));
+  }
+  f.residual_rms_m = rms_m;
+  f.length_m = f.curve.length();
+}
+
+// Map a room corner from one scan (two lines), then see it again as ONE curve over the long wall
+// and a piece of the cross wall (a bad segmentation); returns how many map lines were reshaped.
+int reshaped_by_corner_curve(double reshape_max_length_m, double& wall_line_length_m) {
+  LocalizerParams lp;
+  lp.reshape_max_length_m = reshape_max_length_m;
+  Localizer loc(FeatureParams{}, lp, MapParams{});
+  const Pose2 pose{4.0, 2.0, 0.0};  // the wall y = 0 runs x 0..8, the cross wall x = 8
+  loc.reset(pose);
+  auto fs = std::make_unique<FeatureSet>();
+  const std::array<Vec2, 2> wall{Vec2(-4.0, -2.0), Vec2(4.0, -2.0)};
+  const std::array<Vec2, 2> cross{Vec2(4.0, -2.0), Vec2(4.0, 0.5)};
+  push_path_feature(*fs, wall, FeatureKind::kLine, 0.003);
+  push_path_feature(*fs, cross, FeatureKind::kLine, 0.003);
+  loc.process_features(*fs, pose);
+  *fs = FeatureSet{};
+  const std::array<Vec2, 3> bent{Vec2(-3.5, -2.0), Vec2(4.0, -2.0), Vec2(4.0, -1.6)};
+  push_path_feature(*fs, bent, FeatureKind::kCurve, 0.013);
+  const LocalizationResult r = loc.process_features(*fs, pose);
+  wall_line_length_m = 0.0;
+  for (int s = 0; s < loc.map().slot_count(); ++s) {
+    const MapFeature& f = loc.map().feature(s);
+    if (f.alive && f.kind == MapFeatureKind::kLine && std::abs(f.ends[0].y()) < 0.05 && std::abs(f.ends[1].y()) < 0.05)
+      wall_line_length_m = std::max(wall_line_length_m, f.length_m);
+  }
+  return r.reshaped;
+}
+
+}  // namespace
+
+TEST_CASE("a long map wall is not reshaped by one curve over it and a corner", "[core][localization]") {
+  // The corridors tour: a wall and the corner at its end came out as one curve, and the 8 m map
+  // line of the wall was replaced by it. Lines longer than reshape_max_length_m (4 m) stay lines.
+  double wall_m = 0.0;
+  CHECK(reshaped_by_corner_curve(4.0, wall_m) == 0);
+  CHECK(wall_m > 7.9);
+  // Without the limit the same observation does reshape it (the case the limit is for).
+  CHECK(reshaped_by_corner_curve(100.0, wall_m) == 1);
+  CHECK(wall_m == 0.0);
+}
