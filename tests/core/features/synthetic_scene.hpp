@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "core/geometry/pose2.hpp"
+#include "core/features/feature.hpp"
 #include "core/scan/laser_scan.hpp"
 
 namespace splam::test {
@@ -150,6 +151,19 @@ void cast_scan(const Caster& cast, const core::Pose2& T_w_s, double noise_fracti
     if (hit_element) (*hit_element)[i] = hit->element;
     if (true_range) (*true_range)[i] = hit->range_m;
   }
+}
+
+/// The features of fs whose beams mostly hit scene element `element` (hit: per beam, the element
+/// cast_scan reported).
+inline std::vector<int> features_on(const core::FeatureSet& fs, const std::vector<int>& hit, int element) {
+  std::vector<int> out;
+  for (int f = 0; f < fs.count; ++f) {
+    const core::Feature& F = fs.items[static_cast<std::size_t>(f)];
+    int on = 0;
+    for (int b = F.first_beam; b <= F.last_beam; ++b) on += hit[static_cast<std::size_t>(b)] == element;
+    if (2 * on > F.last_beam - F.first_beam + 1) out.push_back(f);
+  }
+  return out;
 }
 
 }  // namespace splam::test

@@ -31,16 +31,7 @@ struct Rig {
                            &hit);
   }
   // Features whose beams mostly hit element e.
-  std::vector<int> features_on(int e) const {
-    std::vector<int> out;
-    for (int f = 0; f < fs->count; ++f) {
-      const Feature& F = fs->items[f];
-      int on = 0;
-      for (int b = F.first_beam; b <= F.last_beam; ++b) on += hit[b] == e;
-      if (2 * on > F.last_beam - F.first_beam + 1) out.push_back(f);
-    }
-    return out;
-  }
+  std::vector<int> features_on(int e) const { return splam::test::features_on(*fs, hit, e); }
 };
 
 }  // namespace

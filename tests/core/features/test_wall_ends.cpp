@@ -29,16 +29,7 @@ struct EndRig {
     REQUIRE(fx->extract(*scan, *fs) == ExtractStatus::kOk);
   }
   // Features whose beams mostly hit element e.
-  std::vector<int> features_on(int e) const {
-    std::vector<int> out;
-    for (int f = 0; f < fs->count; ++f) {
-      const Feature& F = fs->items[f];
-      int on = 0;
-      for (int b = F.first_beam; b <= F.last_beam; ++b) on += hit[b] == e;
-      if (2 * on > F.last_beam - F.first_beam + 1) out.push_back(f);
-    }
-    return out;
-  }
+  std::vector<int> features_on(int e) const { return splam::test::features_on(*fs, hit, e); }
   const Feature& item(int f) const { return fs->items[static_cast<std::size_t>(f)]; }
 };
 
@@ -64,10 +55,10 @@ Scene doorway_scene(bool far_wall) {
   return s;
 }
 
-void check_doorway(bool far_wall) {
-  const Scene s = doorway_scene(far_wall);
-  EndRig rig;
-  rig.extract(s);
+// Calls fn(feature, side, true end, wall index) for each of the doorway's four jamb ends, after
+// requiring that each jamb wall is one feature and that each of its ends is located.
+template <class Fn>
+void for_each_jamb(const EndRig& rig, const Scene& s, Fn fn) {
   for (int e = 0; e < 2; ++e) {
     const auto on = rig.features_on(e);
     REQUIRE(on.size() == 1);
@@ -76,17 +67,26 @@ void check_doorway(bool far_wall) {
       const int side = side_near(F, truth);
       INFO("wall " << e << " end at x " << truth.x() << " side " << side);
       REQUIRE(F.end_sigma_m[side] > 0.0f);
-      double along = 0.0, across = 0.0;
-      end_errors(F, side, truth, s.segments[e].b - s.segments[e].a, along, across);
-      INFO("along " << along << " across " << across << " sigma " << F.end_sigma_m[side]);
-      CHECK(along < 0.015);
-      CHECK(along < 3.0 * F.end_sigma_m[side]);
-      CHECK(across < 0.005);
-      // The sigma is that of a uniform error over the gap of two beams (about 1-3 cm here).
-      CHECK(F.end_sigma_m[side] >= FeatureParams{}.wall_end_sigma_floor_m);
-      CHECK(F.end_sigma_m[side] < 0.02);
+      fn(F, side, truth, e);
     }
   }
+}
+
+void check_doorway(bool far_wall) {
+  const Scene s = doorway_scene(far_wall);
+  EndRig rig;
+  rig.extract(s);
+  for_each_jamb(rig, s, [&](const Feature& F, int side, const Vec2& truth, int e) {
+    double along = 0.0, across = 0.0;
+    end_errors(F, side, truth, s.segments[e].b - s.segments[e].a, along, across);
+    INFO("along " << along << " across " << across << " sigma " << F.end_sigma_m[side]);
+    CHECK(along < 0.015);
+    CHECK(along < 3.0 * F.end_sigma_m[side]);
+    CHECK(across < 0.005);
+    // The sigma is that of a uniform error over the gap of two beams (about 1-3 cm here).
+    CHECK(F.end_sigma_m[side] >= FeatureParams{}.wall_end_sigma_floor_m);
+    CHECK(F.end_sigma_m[side] < 0.02);
+  });
 }
 
 }  // namespace
@@ -314,21 +314,14 @@ TEST_CASE("wall ends: located jambs are unbiased over the beams' phase", "[featu
     }
     EndRig rig;
     rig.extract(s);
-    for (int e = 0; e < 2; ++e) {
-      const auto on = rig.features_on(e);
-      REQUIRE(on.size() == 1);
-      const Feature& F = rig.item(on[0]);
-      for (const Vec2& truth : {s.segments[e].a, s.segments[e].b}) {
-        const int side = side_near(F, truth);
-        REQUIRE(F.end_sigma_m[side] > 0.0f);
-        Vec2 q, t_out;
-        feature_end(F, side, q, t_out);
-        const double signed_along = (F.end_point[static_cast<std::size_t>(side)] - truth).dot(t_out);
-        sum += signed_along;
-        worst = std::max(worst, std::abs(signed_along));
-        ++n;
-      }
-    }
+    for_each_jamb(rig, s, [&](const Feature& F, int side, const Vec2& truth, int) {
+      Vec2 q, t_out;
+      feature_end(F, side, q, t_out);
+      const double signed_along = (F.end_point[static_cast<std::size_t>(side)] - truth).dot(t_out);
+      sum += signed_along;
+      worst = std::max(worst, std::abs(signed_along));
+      ++n;
+    });
   }
   INFO("mean signed error " << sum / n << " worst " << worst << " over " << n);
   CHECK(std::abs(sum / n) < 0.002);

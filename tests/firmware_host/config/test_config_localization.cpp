@@ -6,6 +6,20 @@
 using splam::host::ConfigError;
 using splam::host::load_config_string;
 
+namespace {
+
+// The message of the ConfigError a config text raises ("" when it loads).
+std::string error_of(const std::string& text) {
+  try {
+    load_config_string(text, "bad.toml");
+  } catch (const ConfigError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+}  // namespace
+
 TEST_CASE("config: localization and map sections override the defaults", "[host]") {
   const auto c = load_config_string(R"(
 [localization]
@@ -33,14 +47,6 @@ grid_cell_m = 2.0
 }
 
 TEST_CASE("config: bad localization and map values are named", "[host]") {
-  auto error_of = [](const std::string& text) -> std::string {
-    try {
-      load_config_string(text, "bad.toml");
-    } catch (const ConfigError& e) {
-      return e.what();
-    }
-    return "";
-  };
   CHECK_THAT(error_of("[localization]\nd_min_m = -1\n"), Catch::Contains("localization.d_min_m"));
   CHECK_THAT(error_of("[map]\ncapacity = 10\ncurve_capacity = 20\n"), Catch::Contains("map.curve_capacity"));
   CHECK_THAT(error_of("[localization]\npoint_gate_m = 0.1\npoint_gate_min_m = 0.2\n"),
@@ -90,14 +96,6 @@ end_mark_observations_cap = 20.0
   CHECK(d.features.wall_end_min_length_m == splam::core::FeatureParams{}.wall_end_min_length_m);
   CHECK(d.map.end_mark_tolerance_m == splam::core::MapParams{}.end_mark_tolerance_m);
 
-  auto error_of = [](const std::string& text) -> std::string {
-    try {
-      load_config_string(text, "bad.toml");
-    } catch (const ConfigError& e) {
-      return e.what();
-    }
-    return "";
-  };
   CHECK_THAT(error_of("[localization]\nend_weight = -0.1\n"), Catch::Contains("localization.end_weight"));
   CHECK_THAT(error_of("[localization]\nend_gate_m = 0.1\nend_gate_min_m = 0.2\n"), Catch::Contains("end_gate_min_m"));
   CHECK_THAT(error_of("[features]\nwall_end_min_length_m = -1\n"), Catch::Contains("features.wall_end_min_length_m"));
