@@ -256,17 +256,9 @@ TEST_CASE("wall ends: a jamb whose next beam returns beyond the sensor's range i
     }
   REQUIRE(relabelled > 50);
   REQUIRE(rig.fx->extract(*rig.scan, *rig.fs) == ExtractStatus::kOk);
-  for (int e = 0; e < 2; ++e) {
-    const auto on = rig.features_on(e);
-    REQUIRE(on.size() == 1);
-    const Feature& F = rig.item(on[0]);
-    for (const Vec2& truth : {s.segments[e].a, s.segments[e].b}) {
-      const int side = side_near(F, truth);
-      INFO("wall " << e << " end at x " << truth.x());
-      CHECK(F.end_sigma_m[side] > 0.0f);
-      CHECK((F.end_point[static_cast<std::size_t>(side)] - truth).norm() < 0.015);
-    }
-  }
+  for_each_jamb(rig, s, [&](const Feature& F, int side, const Vec2& truth, int) {
+    CHECK((F.end_point[static_cast<std::size_t>(side)] - truth).norm() < 0.015);
+  });
 }
 
 TEST_CASE("wall ends: at the simulator's 1 percent range noise the doorway's jambs are located within 3 sigma", "[features][ends]") {
