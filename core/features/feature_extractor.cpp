@@ -699,7 +699,6 @@ namespace {
 
 inline double cross2(const Vec2& a, const Vec2& b) { return a.x() * b.y() - a.y() * b.x(); }
 
-
 /// Where the ray from the sensor through p cuts the line q + mu t: mu, and the range along the
 /// ray; false when the ray runs within asin(min_sin) of the line's direction.
 bool cut_line(const Vec2& p, const Vec2& q, const Vec2& t, double min_sin, double& mu, double& range) {
