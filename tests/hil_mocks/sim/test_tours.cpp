@@ -4,9 +4,9 @@
 // config/sim.toml (>= 2% of distance and 1 deg per metre, systematic plus random). The tours'
 // coverage (within 3 m of 80% of the reachable area) is checked by tests/hil_mocks/world. The
 // corridors tour (seed 1) meets the limits since the wall-end constraints and the P3DX's motion
-// noise (0.023 m / 0.39 deg; 6 of seeds 1-8 meet them, see the README). The rotunda tour is hidden
+// noise (0.035 m / 0.47 deg; 7 of seeds 1-8 meet them, see the README). The rotunda tour is hidden
 // ("[.limits]", not registered with ctest) until the localizer meets it:
-// `build/tests/test_hil_mocks_sim "[limits]"` (seed 1: 0.168 m / 2.60 deg). Until then a live
+// `build/tests/test_hil_mocks_sim "[limits]"` (seed 1: 0.156 m / 2.42 deg). Until then a live
 // guard holds what has been reached.
 #include <catch2/catch.hpp>
 #include <filesystem>
@@ -81,7 +81,7 @@ TEST_CASE("sim rotunda out-and-back tour stays within the regression guard, shor
 #ifdef SPLAM_SANITIZED
   splam::test::skip_test("the out-and-back tours are too slow under sanitizers");
 #endif
-  // Seed 1 measured: 0.168 m / 2.60 deg (0.178 m / 2.29 deg before the wall ends; before the
+  // Seed 1 measured: 0.156 m / 2.42 deg (0.178 m / 2.29 deg before the wall ends; before the
   // heading calibration the rotunda ended 0.96 m / 8.7 deg off).
   const TourRun rotunda = run_config_tour("rotunda-tour");
   CHECK(rotunda.result.ate_rmse_m <= 0.25);
