@@ -101,6 +101,7 @@ void BM_PerScanPipeline(benchmark::State& state) {
     scans.push_back(std::make_unique<LaserScan>(make_scan(world, T, rng)));
   }
   LocalizerParams lp;
+  lp.end_weight = 0.3;  // the wall-end constraints on, as config/splamd.toml runs the P3DX
   MapParams mp;
   mp.capacity = std::max(20000, features + 1000);
   Localizer loc(FeatureParams{}, lp, mp);
