@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cmath>
 #include <numbers>
+#include <stdexcept>
 
 #include "rt/alloc_counter.hpp"
 
@@ -119,57 +120,36 @@ std::unique_ptr<core::Localizer> make_localizer(const SimParams& params) {
   return std::make_unique<core::Localizer>(params.features, params.localizer, params.map);
 }
 
-SimResult run_tour(const World& world, const Tour& tour, const SimParams& params, core::Localizer& localizer) {
-  SimResult res;
-  if (tour.waypoints.size() < 2) return res;
-  const Vec2 w0 = tour.waypoints[0], w1 = tour.waypoints[1];
-  const Pose2 start{w0.x(), w0.y(), std::atan2(w1.y() - w0.y(), w1.x() - w0.x())};
-  SimRobot robot(start, params.odometry, params.seed);
-  WaypointFollower follower(tour, params.follower);
-  UrgSimulator urg(world, params.urg, params.seed * 7919u + 17u);
-  localizer.reset(start);
-  const Pose2 T_base_laser = params.localizer.T_base_laser;
+namespace {
 
+/// The robot starts on the first waypoint facing the second.
+Pose2 tour_start(const Tour& tour) {
+  const Vec2 w0 = tour.waypoints[0], w1 = tour.waypoints[1];
+  return {w0.x(), w0.y(), std::atan2(w1.y() - w0.y(), w1.x() - w0.x())};
+}
+
+std::uint32_t urg_seed_of(std::uint32_t seed) { return seed * 7919u + 17u; }
+
+/// The tour in lockstep (see run_tour); `on_scan(scan, truth, odom, distance_m)` runs at every
+/// scan, and false from it stops the run. Returns whether the tour finished; `collided` is set
+/// when the robot's disk touched a wall.
+template <typename OnScan>
+bool drive_tour(const World& world, const Tour& tour, const SimParams& params, std::uint32_t urg_seed,
+                bool& collided, OnScan&& on_scan) {
+  SimRobot robot(tour_start(tour), params.odometry, params.seed);
+  WaypointFollower follower(tour, params.follower);
+  UrgSimulator urg(world, params.urg, urg_seed);
+  const Pose2 T_base_laser = params.localizer.T_base_laser;
   auto scan = std::make_unique<core::LaserScan>();
   const double dt_s = static_cast<double>(params.physics_step_ns) * 1e-9;
   const std::int64_t max_ns = static_cast<std::int64_t>(params.max_sim_s * 1e9);
   std::int64_t now_ns = 0, next_scan_ns = 0;
-  double sq = 0.0, sq_odo = 0.0;
   bool driving = true;
   int steps = 0;
-  res.samples.reserve(static_cast<std::size_t>(params.max_sim_s * 1e9 / static_cast<double>(params.urg.period_ns)) + 2);
-
   while (now_ns <= max_ns) {
     if (now_ns >= next_scan_ns) {
-      const Pose2 truth = robot.truth(), odom = robot.odom();
-      urg.scan(truth * T_base_laser, now_ns, *scan);
-      const std::uint64_t a0 = rt::thread_allocations();
-      const auto t0 = std::chrono::steady_clock::now();
-      const core::LocalizationResult r = localizer.process(*scan, odom);
-      const auto t1 = std::chrono::steady_clock::now();
-      res.allocations_in_localizer += rt::thread_allocations() - a0;
-      SimSample s;
-      s.t_s = static_cast<double>(now_ns) * 1e-9;
-      s.truth = truth;
-      s.odom = odom;
-      s.estimate = r.T_map_base;
-      s.distance_m = robot.distance_m();
-      s.pos_err_m = (r.T_map_base.translation() - truth.translation()).norm();
-      s.heading_err_rad = std::abs(core::wrap_angle(r.T_map_base.th_rad - truth.th_rad));
-      s.odom_pos_err_m = (odom.translation() - truth.translation()).norm();
-      s.matched = r.matched;
-      s.matched_points = r.matched_points;
-      s.degenerate_dims = r.degenerate_dims;
-      s.residual_rms_m = r.residual_rms_m;
-      s.quality = r.quality;
-      s.status = r.status;
-      s.latency_us = std::chrono::duration<double, std::micro>(t1 - t0).count();
-      if (r.status == core::LocStatus::kPredictionOnly) ++res.prediction_only;
-      sq += s.pos_err_m * s.pos_err_m;
-      sq_odo += s.odom_pos_err_m * s.odom_pos_err_m;
-      res.max_pos_err_m = std::max(res.max_pos_err_m, s.pos_err_m);
-      res.max_heading_err_deg = std::max(res.max_heading_err_deg, s.heading_err_rad * 180.0 / std::numbers::pi);
-      res.samples.push_back(s);
+      urg.scan(robot.truth() * T_base_laser, now_ns, *scan);
+      if (!on_scan(*scan, robot.truth(), robot.odom(), robot.distance_m())) break;
       next_scan_ns += params.urg.period_ns;
       if (!driving) break;  // one last scan at the end of the tour
     }
@@ -177,12 +157,71 @@ SimResult run_tour(const World& world, const Tour& tour, const SimParams& params
     driving = follower.command(robot.truth(), v, w);
     if (driving) {
       robot.step(v, w, dt_s);
-      if (++steps % 10 == 0 && world.disk_collides(robot.truth().translation())) res.collided = true;
+      if (++steps % 10 == 0 && world.disk_collides(robot.truth().translation())) collided = true;
     }
     now_ns += params.physics_step_ns;
   }
-  res.tour_finished = !driving;
-  res.distance_m = robot.distance_m();
+  return !driving;
+}
+
+}  // namespace
+
+void map_tour_from_truth(const World& world, const Tour& tour, const SimParams& params, core::Localizer& mapper) {
+  if (tour.waypoints.size() < 2) return;
+  mapper.reset(tour_start(tour));
+  bool collided = false;
+  // Scans of their own noise: the localizing run's scans are not the ones the map was made of.
+  drive_tour(world, tour, params, urg_seed_of(params.seed) ^ 0x5a5a5a5au, collided,
+             [&](const core::LaserScan& scan, const Pose2& truth, const Pose2&, double) {
+               mapper.process_known_pose(scan, truth);
+               return true;
+             });
+}
+
+SimResult run_tour(const World& world, const Tour& tour, const SimParams& params, core::Localizer& localizer,
+                   const core::FeatureMap* fixed_map) {
+  SimResult res;
+  if (tour.waypoints.size() < 2) return res;
+  if (fixed_map != nullptr && localizer.params().update_map)
+    throw std::invalid_argument("run_tour: a fixed map needs a localizer with update_map off");
+  localizer.reset(tour_start(tour));
+  if (fixed_map != nullptr) localizer.mutable_map() = *fixed_map;
+  double sq = 0.0, sq_odo = 0.0;
+  res.samples.reserve(static_cast<std::size_t>(params.max_sim_s * 1e9 / static_cast<double>(params.urg.period_ns)) + 2);
+  const bool finished = drive_tour(
+      world, tour, params, urg_seed_of(params.seed), res.collided,
+      [&](const core::LaserScan& scan, const Pose2& truth, const Pose2& odom, double distance_m) {
+        const std::uint64_t a0 = rt::thread_allocations();
+        const auto t0 = std::chrono::steady_clock::now();
+        const core::LocalizationResult r = localizer.process(scan, odom);
+        const auto t1 = std::chrono::steady_clock::now();
+        res.allocations_in_localizer += rt::thread_allocations() - a0;
+        SimSample s;
+        s.t_s = static_cast<double>(scan.stamp_ns) * 1e-9;
+        s.truth = truth;
+        s.odom = odom;
+        s.estimate = r.T_map_base;
+        s.distance_m = distance_m;
+        s.pos_err_m = (r.T_map_base.translation() - truth.translation()).norm();
+        s.heading_err_rad = std::abs(core::wrap_angle(r.T_map_base.th_rad - truth.th_rad));
+        s.odom_pos_err_m = (odom.translation() - truth.translation()).norm();
+        s.matched = r.matched;
+        s.matched_points = r.matched_points;
+        s.degenerate_dims = r.degenerate_dims;
+        s.residual_rms_m = r.residual_rms_m;
+        s.quality = r.quality;
+        s.status = r.status;
+        s.latency_us = std::chrono::duration<double, std::micro>(t1 - t0).count();
+        if (r.status == core::LocStatus::kPredictionOnly) ++res.prediction_only;
+        sq += s.pos_err_m * s.pos_err_m;
+        sq_odo += s.odom_pos_err_m * s.odom_pos_err_m;
+        res.max_pos_err_m = std::max(res.max_pos_err_m, s.pos_err_m);
+        res.max_heading_err_deg = std::max(res.max_heading_err_deg, s.heading_err_rad * 180.0 / std::numbers::pi);
+        res.samples.push_back(s);
+        res.distance_m = distance_m;
+        return true;
+      });
+  res.tour_finished = finished;
   const double n = static_cast<double>(std::max<std::size_t>(res.samples.size(), 1));
   res.ate_rmse_m = std::sqrt(sq / n);
   res.odom_ate_rmse_m = std::sqrt(sq_odo / n);

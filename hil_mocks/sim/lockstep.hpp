@@ -145,7 +145,14 @@ std::unique_ptr<core::Localizer> make_localizer(const SimParams& params);
 /// Runs the tour in lockstep: physics every physics_step_ns, a scan and a localizer step every
 /// urg.period_ns. The robot starts on the first waypoint facing the second; the localizer is reset
 /// to that true pose (the map frame is the world frame). The localizer is the caller's (its map is
-/// there to read after the run).
-SimResult run_tour(const World& world, const Tour& tour, const SimParams& params, core::Localizer& localizer);
+/// there to read after the run). With `fixed_map`, the localizer (update_map off, or
+/// std::invalid_argument) localizes against a copy of that map instead of mapping.
+SimResult run_tour(const World& world, const Tour& tour, const SimParams& params, core::Localizer& localizer,
+                   const core::FeatureMap* fixed_map = nullptr);
+
+/// Maps the tour from the true poses (Localizer::process_known_pose, on scans of their own noise):
+/// a map with no drift in it. run_tour against it measures the localizer alone, apart from the
+/// drift that mapping from estimated poses leaves in the map.
+void map_tour_from_truth(const World& world, const Tour& tour, const SimParams& params, core::Localizer& mapper);
 
 }  // namespace splam::hil::sim

@@ -25,6 +25,7 @@ using namespace splam;
 int main(int argc, char** argv) {
   std::string tour_arg, out_arg, config_arg, scan_log_arg;
   std::uint32_t seed = 1;
+  bool map_from_truth = false;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--tour" && i + 1 < argc) {
@@ -41,12 +42,17 @@ int main(int argc, char** argv) {
         std::fprintf(stderr, "sim-tour: --seed takes a number, not '%s'\n", v.c_str());
         return 2;
       }
+    } else if (a == "--map-from-truth") {
+      map_from_truth = true;
     } else if (a == "--help" || a == "-h") {
       std::puts("usage: sim-tour --tour NAME|FILE --out DIR [--seed N] [--config FILE] [--scan-log FILE]\n"
+                "                [--map-from-truth]\n"
                 "  NAME is a tour of the config folder (config/tours/NAME.json), e.g. corridors-tour\n"
                 "  FILE: the simulated robot's config (default sim.toml of the config folder): odometry\n"
                 "  error from [sim.odometry], the localizer from [features], [localization] and [map]\n"
-                "  --scan-log FILE: one CSV line per scan with the errors and the localizer's figures");
+                "  --scan-log FILE: one CSV line per scan with the errors and the localizer's figures\n"
+                "  --map-from-truth: first map the tour from the true poses, then localize against that\n"
+                "  fixed map (the localizer's error alone, without the drift mapping leaves in the map)");
       return 0;
     } else {
       std::fprintf(stderr, "sim-tour: unknown argument '%s' (see --help)\n", a.c_str());
@@ -67,8 +73,19 @@ int main(int argc, char** argv) {
     const host::SplamConfig config = host::load_config(config_file);
     const hil::sim::SimParams params =
         hil::sim::sim_params(config.sim, config.features, config.localization, config.map, seed);
-    auto loc = hil::sim::make_localizer(params);
-    const hil::sim::SimResult r = hil::sim::run_tour(world, tour, params, *loc);
+    std::unique_ptr<core::Localizer> loc;
+    hil::sim::SimResult r;
+    if (map_from_truth) {
+      auto mapper = hil::sim::make_localizer(params);
+      hil::sim::map_tour_from_truth(world, tour, params, *mapper);
+      hil::sim::SimParams fixed = params;
+      fixed.localizer.update_map = false;
+      loc = hil::sim::make_localizer(fixed);
+      r = hil::sim::run_tour(world, tour, fixed, *loc, &mapper->map());
+    } else {
+      loc = hil::sim::make_localizer(params);
+      r = hil::sim::run_tour(world, tour, params, *loc);
+    }
 
     const fs::path out = out_arg;
     fs::create_directories(out);
@@ -90,7 +107,8 @@ int main(int argc, char** argv) {
       host::io::EventLog events;
       if (!events.open(out / "events.log", err)) throw std::runtime_error(err);
       events.event(0.0, "started sim tour " + tour_path.string() + " in " + world_path.string() + " with " +
-                            config_file.string() + ", seed " + std::to_string(seed));
+                            config_file.string() + ", seed " + std::to_string(seed) +
+                            (map_from_truth ? ", localizing against a map made from the true poses" : ""));
       if (r.collided) events.event(r.samples.empty() ? 0.0 : r.samples.back().t_s, "collision with a wall");
       events.event(r.samples.empty() ? 0.0 : r.samples.back().t_s,
                    r.tour_finished ? "tour finished" : "tour not finished (time limit)");
@@ -151,6 +169,7 @@ int main(int argc, char** argv) {
       s.extra["relocalization_s"] = nlohmann::json::array();
       s.extra["prediction_only_scans"] = r.prediction_only;
       s.extra["seed"] = seed;
+      s.extra["map_from_truth"] = map_from_truth;
       s.extra["config"] = config_file.string();
       s.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
       if (!host::io::write_summary_json(out / "summary.json", s, err)) throw std::runtime_error(err);

@@ -1,8 +1,10 @@
 // The lockstep harness's own pieces: odometry error, URG scans by ray casting, the waypoint
 // follower, and a short localized run in a box room.
 #include <catch2/catch.hpp>
+#include <algorithm>
 #include <cmath>
 #include <numbers>
+#include <stdexcept>
 
 #include "hil_mocks/sim/lockstep.hpp"
 #include "hil_mocks/world/tour.hpp"
@@ -20,6 +22,13 @@ const char* kBoxWorld = R"({"format": "splam-world/1", "name": "box", "start": {
             {"type": "circle", "center": [2, 1.5], "radius": 0.3}]})";
 
 constexpr double kDeg = std::numbers::pi / 180.0;
+
+/// A loop in the box room: out along its long side, back 1.5 m nearer the middle.
+Tour box_tour() {
+  return load_tour_string(
+      R"({"world": "box", "waypoints": [[-3.5, -1.5], [3.5, -1.5], [3.5, 0], [-3.5, 0], [-3.5, -1.5]]})",
+      "box-tour.json");
+}
 
 }  // namespace
 
@@ -114,9 +123,7 @@ TEST_CASE("sim waypoint follower visits every waypoint and stops at the last", "
 
 TEST_CASE("sim lockstep run in a box room: no collision, bounded error, no allocation", "[sim]") {
   const World world = World::load_string(kBoxWorld, "box.json");
-  const Tour tour = load_tour_string(
-      R"({"world": "box", "waypoints": [[-3.5, -1.5], [3.5, -1.5], [3.5, 0], [-3.5, 0], [-3.5, -1.5]]})",
-      "box-tour.json");
+  const Tour tour = box_tour();
   SimParams params;
   auto loc = make_localizer(params);
   const SimResult r = run_tour(world, tour, params, *loc);
@@ -157,4 +164,42 @@ TEST_CASE("sim localizer learns the odometry distance scale where the scans cons
     CHECK(r.odometry_scale > 0.96);
     if (splam::rt::alloc_hook_installed()) CHECK(r.allocations_in_localizer == 0);
   }
+}
+
+TEST_CASE("sim map from the true poses: a fixed map the localizer localizes against, unchanged", "[sim]") {
+  const World world = World::load_string(kBoxWorld, "box.json");
+  const Tour tour = box_tour();
+  SimParams params;
+  auto mapper = make_localizer(params);
+  map_tour_from_truth(world, tour, params, *mapper);
+  const int mapped = mapper->map().size();
+  REQUIRE(mapped >= 5);  // four walls and the column at least
+  // Mapping from the true poses: every feature lies on a wall (the box's sides or the column).
+  const auto& m = mapper->map();
+  for (int slot = 0; slot < m.slot_count(); ++slot) {
+    if (!m.feature(slot).alive) continue;
+    for (const auto& p : m.polyline(slot)) {
+      const double to_box = std::min({std::abs(p.x() - 5.0), std::abs(p.x() + 5.0), std::abs(p.y() - 3.0), std::abs(p.y() + 3.0)});
+      const double to_column = std::abs(std::hypot(p.x() - 2.0, p.y() - 1.5) - 0.3);
+      CHECK(std::min(to_box, to_column) < 0.05);
+    }
+  }
+
+  // A localizer that maps refuses a fixed map (it would change it).
+  auto mapping = make_localizer(params);
+  CHECK_THROWS_AS(run_tour(world, tour, params, *mapping, &mapper->map()), std::invalid_argument);
+
+  SimParams fixed = params;
+  fixed.localizer.update_map = false;
+  auto loc = make_localizer(fixed);
+  const SimResult r = run_tour(world, tour, fixed, *loc, &mapper->map());
+  WARN("box room against the true-pose map: ATE RMSE " << r.ate_rmse_m << " m, max heading error "
+                                                       << r.max_heading_err_deg << " deg");
+  CHECK(r.tour_finished);
+  CHECK(loc->map().size() == mapped);
+  CHECK(r.prediction_only == 0);
+  // Against a drift-free map the error is the localizer's alone: well under the online run's.
+  CHECK(r.ate_rmse_m < 0.02);
+  CHECK(r.max_heading_err_deg < 1.0);
+  if (splam::rt::alloc_hook_installed()) CHECK(r.allocations_in_localizer == 0);
 }
