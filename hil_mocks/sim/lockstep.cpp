@@ -131,8 +131,7 @@ Pose2 tour_start(const Tour& tour) {
 std::uint32_t urg_seed_of(std::uint32_t seed) { return seed * 7919u + 17u; }
 
 /// The tour in lockstep (see run_tour); `on_scan(scan, truth, odom, distance_m)` runs at every
-/// scan, and false from it stops the run. Returns whether the tour finished; `collided` is set
-/// when the robot's disk touched a wall.
+/// scan. Returns whether the tour finished; `collided` is set when the robot's disk touched a wall.
 template <typename OnScan>
 bool drive_tour(const World& world, const Tour& tour, const SimParams& params, std::uint32_t urg_seed,
                 bool& collided, OnScan&& on_scan) {
@@ -149,7 +148,7 @@ bool drive_tour(const World& world, const Tour& tour, const SimParams& params, s
   while (now_ns <= max_ns) {
     if (now_ns >= next_scan_ns) {
       urg.scan(robot.truth() * T_base_laser, now_ns, *scan);
-      if (!on_scan(*scan, robot.truth(), robot.odom(), robot.distance_m())) break;
+      on_scan(*scan, robot.truth(), robot.odom(), robot.distance_m());
       next_scan_ns += params.urg.period_ns;
       if (!driving) break;  // one last scan at the end of the tour
     }
@@ -174,7 +173,6 @@ void map_tour_from_truth(const World& world, const Tour& tour, const SimParams& 
   drive_tour(world, tour, params, urg_seed_of(params.seed) ^ 0x5a5a5a5au, collided,
              [&](const core::LaserScan& scan, const Pose2& truth, const Pose2&, double) {
                mapper.process_known_pose(scan, truth);
-               return true;
              });
 }
 
@@ -219,7 +217,6 @@ SimResult run_tour(const World& world, const Tour& tour, const SimParams& params
         res.max_heading_err_deg = std::max(res.max_heading_err_deg, s.heading_err_rad * 180.0 / std::numbers::pi);
         res.samples.push_back(s);
         res.distance_m = distance_m;
-        return true;
       });
   res.tour_finished = finished;
   const double n = static_cast<double>(std::max<std::size_t>(res.samples.size(), 1));
