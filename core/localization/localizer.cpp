@@ -639,8 +639,10 @@ int Localizer::solve_pose(const Pose2& T_pred, Pose2& T_est, Eigen::Matrix3d& H_
       sp.assoc = best_a;
       // Established map features anchor the pose; young ones (possibly clutter or placed while
       // drifting) count less.
-      const int obs_n = am_->feature(o.assoc[static_cast<std::size_t>(best_a)].slot).observations;
-      const double conf = static_cast<double>(obs_n) / (obs_n + params_.young_feature_observations);
+      const int slot = o.assoc[static_cast<std::size_t>(best_a)].slot;
+      const double obs_n = params_.young_by_part ? am_->observations_at(slot, best.segment)
+                                                 : static_cast<double>(am_->feature(slot).observations);
+      const double conf = obs_n / (obs_n + params_.young_feature_observations);
       const double wgt_geo = (ar <= params_.huber_m ? 1.0 : params_.huber_m / ar) * sp.w_range;
       const double wgt = conf * wgt_geo;
       const Eigen::Vector3d J(best.normal.x(), best.normal.y(), best.normal.dot(perp(pm - t)) / L);

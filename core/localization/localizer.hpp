@@ -57,6 +57,11 @@ struct LocalizerParams {
   double point_sigma_m = 0.05;     // noise of one point-to-curve residual (map error included)
   double independent_points = 100; // the scan's information is capped at this many points
   double young_feature_observations = 2.0;  // point weight obs / (obs + this)
+  // ... obs of the part of the map curve the point falls on (its vertices' observations), not of
+  // the whole feature: the tip a curve was just extended by, placed from the current pose, holds
+  // the pose no more than a new feature would (with exact odometry round a ring of concentric
+  // walls, 0.045 m ATE RMSE and 0.60 deg at worst without this, 0.017 m and 0.39 deg with it).
+  bool young_by_part = true;
   int max_points = 500;            // points used per scan (evenly thinned beyond)
   int min_matches = 25;            // matched points below this: prediction only
   double degenerate_eig = 15.0;    // normal-matrix eigenvalue (in effective points) below which a

@@ -356,6 +356,14 @@ MapStatus FeatureMap::update_line(int slot, std::span<const Vec2> points, std::u
   return MapStatus::kOk;
 }
 
+double FeatureMap::observations_at(int slot, int segment) const {
+  const MapFeature& f = features_[static_cast<std::size_t>(slot)];
+  if (f.kind != MapFeatureKind::kCurve || f.block < 0 || f.vertex_count < 2) return f.observations;
+  const float* w = &vertex_weight_[static_cast<std::size_t>(f.block) * params_.curve_vertices];
+  const int k = std::clamp(segment, 0, f.vertex_count - 2);
+  return std::min(w[k], w[k + 1]);
+}
+
 MapStatus FeatureMap::update_curve(int slot, std::span<const Vec2> observed, double gain, std::uint64_t scan) {
   MapFeature& f = features_[static_cast<std::size_t>(slot)];
   if (!f.alive || f.kind != MapFeatureKind::kCurve || observed.size() < 2) return MapStatus::kBadInput;

@@ -124,6 +124,11 @@ class FeatureMap {
   FeatureClosest closest(int slot, const Vec2& p, int segment_hint = -1) const {
     return closest_on_polyline(polyline(slot), p, segment_hint);
   }
+  /// [rt] The observations behind the part of the feature at its polyline segment `segment` (as
+  /// FeatureClosest::segment): for a curve, the fewer of that segment's two vertices' (a curve's
+  /// parts are seen, refined and extended apart: its newest tip is as young as a new feature); for
+  /// a line, the line's own.
+  double observations_at(int slot, int segment) const;
 
   /// [rt] A new line from map-frame points (least squares, extent of the projections). Returns
   /// the slot, or -1 when refused (full: counted in refused(); fewer than 2 points: kBadInput).

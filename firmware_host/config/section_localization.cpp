@@ -31,6 +31,7 @@ void read_section(TableReader& t, core::LocalizerParams& p) {
   t.get("point_sigma_m", p.point_sigma_m, 0.001, 1.0);
   t.get("independent_points", p.independent_points, 1.0, 100000.0);
   t.get("young_feature_observations", p.young_feature_observations, 0.0, 1000.0);
+  t.get("young_by_part", p.young_by_part);
   t.get("max_points", p.max_points, 10, 4096);
   t.get("min_matches", p.min_matches, 3, 4096);
   t.get("degenerate_eig", p.degenerate_eig, 0.0, 1e6);

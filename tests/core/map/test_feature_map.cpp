@@ -99,6 +99,30 @@ TEST_CASE("a curve is extended past its end and its old part stays", "[core][map
   for (double u = 0.05; u < 1.0; u += 0.1) CHECK(map.closest(s, f.curve.eval(u)).distance_m < 0.02);
 }
 
+TEST_CASE("a curve's parts count their own observations: an extended tip is young", "[core][map]") {
+  FeatureMap map;
+  const Vec2 c{1.0, 1.0};
+  const int s = map.add_curve(arc_points(c, 2.0, 0.0, 1.0, 40), 1);
+  REQUIRE(s >= 0);
+  // Seen four more times over its first half, then once running 0.6 rad past its end.
+  for (int k = 2; k <= 5; ++k) REQUIRE(map.update_curve(s, arc_points(c, 2.0, 0.0, 0.5, 30), 0.05, k) == MapStatus::kOk);
+  REQUIRE(map.update_curve(s, arc_points(c, 2.0, 0.8, 1.6, 40), 0.05, 6) == MapStatus::kOk);
+  const MapFeature& f = map.feature(s);
+  CHECK(f.observations == 6);
+  auto at = [&](double a) {
+    const Vec2 p = c + 2.0 * Vec2(std::cos(a), std::sin(a));
+    return map.observations_at(s, map.closest(s, p).segment);
+  };
+  CHECK(at(0.25) == Approx(5.0));  // created, then seen four times
+  CHECK(at(0.9) == Approx(2.0));   // created, then seen by the last scan
+  CHECK(at(1.4) == Approx(1.0));   // the tip that scan added
+  // A line counts as a whole.
+  const int l = map.add_line(line_points({0.0, -3.0}, {3.0, -3.0}, 30), 7);
+  REQUIRE(l >= 0);
+  REQUIRE(map.update_line(l, line_points({0.0, -3.0}, {1.0, -3.0}, 10), 8) == MapStatus::kOk);
+  CHECK(map.observations_at(l, 0) == Approx(map.feature(l).observations));
+}
+
 TEST_CASE("a curve seen past its end as it bends round is extended, not folded back", "[core][map]") {
   // The map holds 0..200 deg of a circle; the observation runs from 150 to 300 deg. Where the two
   // map ends fall on the observation (the start is nearest the observation's far end on a circle)

@@ -4,9 +4,9 @@
 // config/sim.toml (>= 2% of distance and 1 deg per metre, systematic plus random). The tours'
 // coverage (within 3 m of 80% of the reachable area) is checked by tests/hil_mocks/world. The
 // corridors tour (seed 1) meets the limits since the wall-end constraints and the P3DX's motion
-// noise (0.035 m / 0.47 deg; 7 of seeds 1-8 meet them, see the README). The rotunda tour is hidden
+// noise (0.036 m / 0.49 deg; 7 of seeds 1-8 meet them, see the README). The rotunda tour is hidden
 // ("[.limits]", not registered with ctest) until the localizer meets it:
-// `build/tests/test_hil_mocks_sim "[limits]"` (seed 1: 0.156 m / 2.42 deg). Until then a live
+// `build/tests/test_hil_mocks_sim "[limits]"` (seed 1: 0.114 m / 1.84 deg). Until then a live
 // guard holds what has been reached, and the same tour against a map made from the true poses
 // shows that the localizer alone is within the limits: what is left is drift in the map.
 #include <catch2/catch.hpp>
@@ -94,11 +94,11 @@ TEST_CASE("sim rotunda out-and-back tour stays within the regression guard, shor
 #ifdef SPLAM_SANITIZED
   splam::test::skip_test("the out-and-back tours are too slow under sanitizers");
 #endif
-  // Seed 1 measured: 0.156 m / 2.42 deg (0.178 m / 2.29 deg before the wall ends; before the
-  // heading calibration the rotunda ended 0.96 m / 8.7 deg off).
+  // Seed 1 measured: 0.114 m / 1.84 deg (0.156 m / 2.42 deg before young_by_part, 0.178 m /
+  // 2.29 deg before the wall ends; before the heading calibration the rotunda ended 0.96 m / 8.7 deg off).
   const TourRun rotunda = run_config_tour("rotunda-tour");
-  CHECK(rotunda.result.ate_rmse_m <= 0.25);
-  CHECK(rotunda.result.max_heading_err_deg <= 3.0);
+  CHECK(rotunda.result.ate_rmse_m <= 0.18);
+  CHECK(rotunda.result.max_heading_err_deg <= 2.5);
   CHECK(rotunda.result.prediction_only <= 20);
 }
 
@@ -107,8 +107,8 @@ TEST_CASE("sim rotunda tour against a map made from the true poses: the localize
   splam::test::skip_test("the out-and-back tours are too slow under sanitizers");
 #endif
   // What is left of the online run's error is the drift that mapping from estimated poses leaves
-  // in the map (seed 1: 0.156 m online). Against a drift-free map, seed 1 measured 0.009 m /
-  // 1.24 deg; seeds 1-8: 0.010 m mean, 5 of 8 within 1.5 deg (the others 1.60-1.64 deg in the
+  // in the map (seed 1: 0.114 m online). Against a drift-free map, seed 1 measured 0.009 m /
+  // 1.24 deg; seeds 1-8: 0.010 m mean, 6 of 8 within 1.5 deg (the others 1.60-1.63 deg in the
   // round rooms, where only the door holds the heading and the odometry carries it between views).
   const TourRun run = run_config_tour("rotunda-tour", true);
   CHECK(run.result.distance_m >= 200.0);
@@ -128,12 +128,11 @@ TEST_CASE("sim corridors main loop: error at loop closure <= 1 percent of distan
   CHECK(run.result.final_pos_err_m <= 0.01 * run.result.distance_m);
 }
 
-TEST_CASE("sim ring corridor with exact odometry: mapping leaves the free rotation where odometry put it", "[sim][.limits]") {
-  // Two concentric circles (radii 6 and 8.2 m): the scans say nothing about the rotation about
-  // their centre, so with exact odometry the estimate should keep it. Measured: the first lap,
-  // while the map is made, turns the estimate about 0.45 deg about the centre (0.045 m ATE RMSE,
-  // 0.60 deg at worst); the second lap, on that map, adds nothing. Hidden ("[.limits]") until
-  // mapping stops doing that: `build/tests/test_hil_mocks_sim "[limits]"`.
+namespace {
+
+/// Two laps round a ring of two concentric circles (radii 6 and 8.2 m) with exact odometry: the
+/// scans say nothing about the rotation about the centre, so the estimate should keep it.
+SimResult run_ring_exact_odometry() {
   const World world = World::load_string(
       R"({"format": "splam-world/1", "name": "ring", "start": {"x": 29.1, "y": 22, "theta": 1.5708},
           "walls": [{"type": "circle", "center": [22, 22], "radius": 6},
@@ -153,6 +152,28 @@ TEST_CASE("sim ring corridor with exact odometry: mapping leaves the free rotati
   const SimResult r = run_tour(world, tour, params, *loc);
   WARN("ring, exact odometry: ATE RMSE " << r.ate_rmse_m << " m, max heading error " << r.max_heading_err_deg << " deg");
   CHECK(r.tour_finished);
+  return r;
+}
+
+}  // namespace
+
+TEST_CASE("sim ring corridor with exact odometry: the map's young parts hold the free rotation little", "[sim]") {
+#ifdef SPLAM_SANITIZED
+  splam::test::skip_test("two laps of the ring are too slow under sanitizers");
+#endif
+  // Measured: 0.017 m ATE RMSE, 0.39 deg at worst, against 0.045 m and 0.60 deg when a point's
+  // weight counted the observations of its whole map feature (young_by_part off): a curve's tip,
+  // just extended from the current pose, then held the pose as firmly as its old part.
+  const SimResult r = run_ring_exact_odometry();
+  CHECK(r.ate_rmse_m <= 0.03);
+  CHECK(r.max_heading_err_deg <= 0.5);
+}
+
+TEST_CASE("sim ring corridor with exact odometry: mapping leaves the free rotation where odometry put it", "[sim][.limits]") {
+  // The first lap, while the map is made, still turns the estimate about the centre (0.017 m ATE
+  // RMSE, 0.39 deg at worst); the second lap, on that map, adds little. Hidden ("[.limits]") until
+  // mapping stops doing that: `build/tests/test_hil_mocks_sim "[limits]"`.
+  const SimResult r = run_ring_exact_odometry();
   CHECK(r.ate_rmse_m <= 0.01);
   CHECK(r.max_heading_err_deg <= 0.1);
 }
