@@ -71,6 +71,31 @@ TourRun run_config_tour(const std::string& tour_name, bool map_from_truth = fals
   return run;
 }
 
+/// Two laps round a ring of two concentric circles (radii 6 and 8.2 m) with exact odometry: the
+/// scans say nothing about the rotation about the centre, so the estimate should keep it.
+SimResult run_ring_exact_odometry() {
+  const World world = World::load_string(
+      R"({"format": "splam-world/1", "name": "ring", "start": {"x": 29.1, "y": 22, "theta": 1.5708},
+          "walls": [{"type": "circle", "center": [22, 22], "radius": 6},
+                    {"type": "circle", "center": [22, 22], "radius": 8.2}]})",
+      "ring.json");
+  std::string waypoints;
+  for (int a_deg = 0; a_deg <= 720; a_deg += 10) {
+    const double a = a_deg * 3.14159265358979 / 180.0;
+    waypoints += (waypoints.empty() ? "" : ", ") + std::string("[") + std::to_string(22.0 + 7.1 * std::cos(a)) + ", " +
+                 std::to_string(22.0 + 7.1 * std::sin(a)) + "]";
+  }
+  const Tour tour = load_tour_string(R"({"world": "ring", "waypoints": [)" + waypoints + "]}", "ring-tour.json");
+  const auto config = splam::host::load_config(splam::test::source_dir() / "config" / "sim.toml");
+  SimParams params = sim_params(config.sim, config.features, config.localization, config.map);
+  params.odometry = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+  auto loc = make_localizer(params);
+  const SimResult r = run_tour(world, tour, params, *loc);
+  WARN("ring, exact odometry: ATE RMSE " << r.ate_rmse_m << " m, max heading error " << r.max_heading_err_deg << " deg");
+  CHECK(r.tour_finished);
+  return r;
+}
+
 }  // namespace
 
 TEST_CASE("sim corridors out-and-back tour: ATE RMSE <= 5 cm, heading <= 1.5 deg", "[sim][limits]") {
@@ -127,35 +152,6 @@ TEST_CASE("sim corridors main loop: error at loop closure <= 1 percent of distan
   const TourRun run = run_config_tour("corridors-loop");
   CHECK(run.result.final_pos_err_m <= 0.01 * run.result.distance_m);
 }
-
-namespace {
-
-/// Two laps round a ring of two concentric circles (radii 6 and 8.2 m) with exact odometry: the
-/// scans say nothing about the rotation about the centre, so the estimate should keep it.
-SimResult run_ring_exact_odometry() {
-  const World world = World::load_string(
-      R"({"format": "splam-world/1", "name": "ring", "start": {"x": 29.1, "y": 22, "theta": 1.5708},
-          "walls": [{"type": "circle", "center": [22, 22], "radius": 6},
-                    {"type": "circle", "center": [22, 22], "radius": 8.2}]})",
-      "ring.json");
-  std::string waypoints;
-  for (int a_deg = 0; a_deg <= 720; a_deg += 10) {
-    const double a = a_deg * 3.14159265358979 / 180.0;
-    waypoints += (waypoints.empty() ? "" : ", ") + std::string("[") + std::to_string(22.0 + 7.1 * std::cos(a)) + ", " +
-                 std::to_string(22.0 + 7.1 * std::sin(a)) + "]";
-  }
-  const Tour tour = load_tour_string(R"({"world": "ring", "waypoints": [)" + waypoints + "]}", "ring-tour.json");
-  const auto config = splam::host::load_config(splam::test::source_dir() / "config" / "sim.toml");
-  SimParams params = sim_params(config.sim, config.features, config.localization, config.map);
-  params.odometry = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
-  auto loc = make_localizer(params);
-  const SimResult r = run_tour(world, tour, params, *loc);
-  WARN("ring, exact odometry: ATE RMSE " << r.ate_rmse_m << " m, max heading error " << r.max_heading_err_deg << " deg");
-  CHECK(r.tour_finished);
-  return r;
-}
-
-}  // namespace
 
 TEST_CASE("sim ring corridor with exact odometry: the map's young parts hold the free rotation little", "[sim]") {
 #ifdef SPLAM_SANITIZED
