@@ -176,6 +176,16 @@ void map_tour_from_truth(const World& world, const Tour& tour, const SimParams& 
              });
 }
 
+SimResult run_tour_on_truth_map(const World& world, const Tour& tour, const SimParams& params,
+                                std::unique_ptr<core::Localizer>& localizer) {
+  auto mapper = make_localizer(params);
+  map_tour_from_truth(world, tour, params, *mapper);
+  SimParams fixed = params;
+  fixed.localizer.update_map = false;
+  localizer = make_localizer(fixed);
+  return run_tour(world, tour, fixed, *localizer, &mapper->map());
+}
+
 SimResult run_tour(const World& world, const Tour& tour, const SimParams& params, core::Localizer& localizer,
                    const core::FeatureMap* fixed_map) {
   SimResult res;

@@ -155,4 +155,9 @@ SimResult run_tour(const World& world, const Tour& tour, const SimParams& params
 /// drift that mapping from estimated poses leaves in the map.
 void map_tour_from_truth(const World& world, const Tour& tour, const SimParams& params, core::Localizer& mapper);
 
+/// Both steps: the tour mapped from the true poses, then run_tour against that fixed map with a
+/// localizer of `params` that does not map (returned in `localizer`, holding a copy of the map).
+SimResult run_tour_on_truth_map(const World& world, const Tour& tour, const SimParams& params,
+                                std::unique_ptr<core::Localizer>& localizer);
+
 }  // namespace splam::hil::sim

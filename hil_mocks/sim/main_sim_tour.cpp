@@ -76,12 +76,7 @@ int main(int argc, char** argv) {
     std::unique_ptr<core::Localizer> loc;
     hil::sim::SimResult r;
     if (map_from_truth) {
-      auto mapper = hil::sim::make_localizer(params);
-      hil::sim::map_tour_from_truth(world, tour, params, *mapper);
-      hil::sim::SimParams fixed = params;
-      fixed.localizer.update_map = false;
-      loc = hil::sim::make_localizer(fixed);
-      r = hil::sim::run_tour(world, tour, fixed, *loc, &mapper->map());
+      r = hil::sim::run_tour_on_truth_map(world, tour, params, loc);
     } else {
       loc = hil::sim::make_localizer(params);
       r = hil::sim::run_tour(world, tour, params, *loc);

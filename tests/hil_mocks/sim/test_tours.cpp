@@ -12,6 +12,8 @@
 #include <catch2/catch.hpp>
 #include <cmath>
 #include <filesystem>
+#include <memory>
+#include <numbers>
 #include <string>
 
 #include "firmware_host/config/config.hpp"
@@ -31,6 +33,12 @@ struct TourRun {
   double tour_length_m = 0.0;
 };
 
+/// The simulated robot of config/sim.toml: its odometry error and its localizer settings.
+SimParams sim_toml_params() {
+  const auto config = splam::host::load_config(splam::test::source_dir() / "config" / "sim.toml");
+  return sim_params(config.sim, config.features, config.localization, config.map);
+}
+
 /// map_from_truth: localize against a map made from the true poses (the localizer's error alone).
 TourRun run_config_tour(const std::string& tour_name, bool map_from_truth = false) {
   const fs::path tour_path = splam::test::source_dir() / "config" / "tours" / (tour_name + ".json");
@@ -39,9 +47,7 @@ TourRun run_config_tour(const std::string& tour_name, bool map_from_truth = fals
   const fs::path world_path = splam::test::source_dir() / "config" / "worlds" / (tour.world + ".json");
   if (!fs::exists(world_path)) splam::test::skip_test("no world " + world_path.string());
   const World world = World::load_file(world_path);
-  // The simulated robot of config/sim.toml: its odometry error and its localizer settings.
-  const auto config = splam::host::load_config(splam::test::source_dir() / "config" / "sim.toml");
-  const SimParams params = sim_params(config.sim, config.features, config.localization, config.map);
+  const SimParams params = sim_toml_params();
   // The issue's floor on the odometry error: 2 % of distance and 1 degree per metre, systematic.
   REQUIRE(params.odometry.scale_error >= 0.02);
   REQUIRE(params.odometry.heading_bias_rad_per_m >= 0.0174);
@@ -50,12 +56,8 @@ TourRun run_config_tour(const std::string& tour_name, bool map_from_truth = fals
   TourRun run;
   run.tour_length_m = tour.length_m();
   if (map_from_truth) {
-    auto mapper = make_localizer(params);
-    map_tour_from_truth(world, tour, params, *mapper);
-    SimParams fixed = params;
-    fixed.localizer.update_map = false;
-    auto loc = make_localizer(fixed);
-    run.result = run_tour(world, tour, fixed, *loc, &mapper->map());
+    std::unique_ptr<splam::core::Localizer> loc;
+    run.result = run_tour_on_truth_map(world, tour, params, loc);
   } else {
     auto loc = make_localizer(params);
     run.result = run_tour(world, tour, params, *loc);
@@ -81,13 +83,12 @@ SimResult run_ring_exact_odometry() {
       "ring.json");
   std::string waypoints;
   for (int a_deg = 0; a_deg <= 720; a_deg += 10) {
-    const double a = a_deg * 3.14159265358979 / 180.0;
+    const double a = a_deg * std::numbers::pi / 180.0;
     waypoints += (waypoints.empty() ? "" : ", ") + std::string("[") + std::to_string(22.0 + 7.1 * std::cos(a)) + ", " +
                  std::to_string(22.0 + 7.1 * std::sin(a)) + "]";
   }
   const Tour tour = load_tour_string(R"({"world": "ring", "waypoints": [)" + waypoints + "]}", "ring-tour.json");
-  const auto config = splam::host::load_config(splam::test::source_dir() / "config" / "sim.toml");
-  SimParams params = sim_params(config.sim, config.features, config.localization, config.map);
+  SimParams params = sim_toml_params();
   params.odometry = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
   auto loc = make_localizer(params);
   const SimResult r = run_tour(world, tour, params, *loc);
