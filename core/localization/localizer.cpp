@@ -679,7 +679,7 @@ int Localizer::solve_pose(const Pose2& T_pred, Pose2& T_est, Eigen::Matrix3d& H_
       }
       if (!mark) continue;
       const double r = mark->out.dot(pm - mark->p);
-      const double sigma = std::sqrt(se.var_m2 + 1.0 / mark->weight);
+      const double sigma = std::sqrt(se.var_m2 + (params_.end_scatter ? mark->variance_m2() : 1.0 / mark->weight));
       const double k_h = params_.end_huber_sigmas * sigma;
       const double wgt = params_.end_weight / (sigma * sigma) * (std::abs(r) <= k_h ? 1.0 : k_h / std::abs(r));
       const Eigen::Vector3d J(mark->out.x(), mark->out.y(), mark->out.dot(perp(pm - t)) / L);

@@ -84,6 +84,10 @@ struct LocalizerParams {
   double end_gate_m = 0.25;     // an observed end this close to a mark is held to it ...
   double end_gate_min_m = 0.06; // ... the gate shrinking with the point gate, not below this
   double end_huber_sigmas = 2.0;  // robust kernel on end residuals, in their sigmas
+  // A mark's variance scaled up by its observations' scatter beyond their sigmas
+  // (EndMark::variance_m2): an end that moves with the viewpoint (a wall end half hidden behind
+  // another wall's corner) holds the pose that much less.
+  bool end_scatter = true;
 
   // Motion noise (standard deviations, per metre travelled / per radian turned). Loose on purpose:
   // the real logs' odometry turns badly (FR079: 2.3 deg per 10 s); tighter values cost accuracy.

@@ -509,6 +509,9 @@ void FeatureMap::merge(int keep, int other) {
     if (!dst) continue;
     if (dst->weight > 0.0) {
       const double wsum = dst->weight + m.weight;
+      const double d = dst->out.dot(m.p - dst->p);
+      dst->scatter += m.scatter + dst->weight * m.weight / wsum * d * d;
+      dst->scatter_n += m.scatter_n;
       dst->p = (dst->weight * dst->p + m.weight * m.p) / wsum;
       dst->weight = wsum;
       dst->observations += m.observations;
@@ -577,8 +580,17 @@ bool FeatureMap::observe_end(int slot, const Vec2& p, const Vec2& out, double si
   const int k = find_mark(slot, p, out, params_.end_mark_tolerance_m);
   if (k >= 0) {
     EndMark& m = f.marks[static_cast<std::size_t>(k)];
-    m.weight = std::min(m.weight, params_.end_mark_observations_cap * w_new);
+    const double capped = std::min(m.weight, params_.end_mark_observations_cap * w_new);
+    if (capped < m.weight) {  // older observations fade: their scatter with them
+      const double fade = capped / m.weight;
+      m.scatter *= fade;
+      m.scatter_n *= fade;
+      m.weight = capped;
+    }
     const double wsum = m.weight + w_new;
+    const double d = m.out.dot(p - m.p);  // along the wall, from the running mean
+    m.scatter += m.weight * w_new / wsum * d * d;
+    m.scatter_n += 1.0;
     m.p = (m.weight * m.p + w_new * p) / wsum;
     const Vec2 o = m.weight * m.out + w_new * out;
     if (o.norm() > 1e-9) m.out = o.normalized();
@@ -601,6 +613,8 @@ bool FeatureMap::observe_end(int slot, const Vec2& p, const Vec2& out, double si
       m.out = out.normalized();
       m.weight = w_new;
       m.observations = 1;
+      m.scatter = 0.0;
+      m.scatter_n = 1.0;
       return true;
     }
   return false;

@@ -58,6 +58,19 @@ struct EndMark {
   Vec2 out{1.0, 0.0};    // unit: along the wall, away from it
   double weight = 0.0;   // sum of 1/sigma^2 of the observations (0: no mark)
   int observations = 0;
+  // The observations' scatter along the wall in their own sigmas: sum of w (a - mean)^2 and the
+  // number of observations it covers (both fade with the weight cap). An end seen where it really
+  // is scatters by its sigmas; one that moves with the viewpoint (a wall end hidden behind another
+  // wall's corner) scatters far more and is trusted that much less.
+  double scatter = 0.0;
+  double scatter_n = 0.0;
+  /// The variance of the mark's position along the wall (m^2): 1 / weight, scaled up by the
+  /// scatter where it exceeds what the observations' sigmas explain.
+  double variance_m2() const {
+    const double dof = scatter_n - 1.0;
+    const double f = dof > 0.0 ? std::max(1.0, scatter / dof) : 1.0;
+    return weight > 0.0 ? f / weight : 0.0;
+  }
 };
 
 struct MapFeature {

@@ -52,6 +52,7 @@ void read_section(TableReader& t, core::LocalizerParams& p) {
   t.get("end_gate_min_m", p.end_gate_min_m, 0.001, 5.0);
   if (p.end_gate_min_m > p.end_gate_m) t.fail("end_gate_min_m", "must be <= end_gate_m");
   t.get("end_huber_sigmas", p.end_huber_sigmas, 0.1, 100.0);
+  t.get("end_scatter", p.end_scatter);
 
   t.get("noise_trans_per_m", p.noise_trans_per_m, 0.0, 10.0);
   t.get("noise_rot_per_m", p.noise_rot_per_m, 0.0, 10.0);

@@ -299,6 +299,58 @@ TEST_CASE("an end observed near a line's end makes a mark and repeated observati
   CHECK(marks == 1);
 }
 
+TEST_CASE("an end mark whose observations scatter beyond their sigmas is trusted less", "[core][map][ends]") {
+  FeatureMap map;
+  const int s = map.add_line(line_points({0, 0}, {3, 0}, 60), 1);
+  const int t = map.add_line(line_points({0, 1}, {3, 1}, 60), 1);
+  REQUIRE(s >= 0);
+  REQUIRE(t >= 0);
+  const Vec2 out(1.0, 0.0);
+  const double sigma = 0.01;
+  // s: an end seen where it is, within its sigmas. t: one that moves with the viewpoint, 5 sigmas
+  // either way (a wall end half hidden behind another wall's corner).
+  std::mt19937 rng(11);
+  std::normal_distribution<double> nd(0.0, sigma);
+  for (int i = 0; i < 20; ++i) {
+    REQUIRE(map.observe_end(s, {3.0 + nd(rng), 0.0}, out, sigma));
+    REQUIRE(map.observe_end(t, {3.0 + (i % 2 == 0 ? 5.0 : -5.0) * sigma, 1.0}, out, sigma));
+  }
+  const EndMark& ms = map.feature(s).marks[static_cast<std::size_t>(map.find_mark(s, {3.0, 0.0}, out, 0.1))];
+  const EndMark& mt = map.feature(t).marks[static_cast<std::size_t>(map.find_mark(t, {3.0, 1.0}, out, 0.1))];
+  // Both averaged 20 observations of the same sigma: the same weight.
+  CHECK(ms.weight == Approx(20.0 / (sigma * sigma)));
+  CHECK(mt.weight == Approx(20.0 / (sigma * sigma)));
+  // Consistent: the variance stays that of the weighted mean (at most a chance excess).
+  CHECK(ms.variance_m2() == Approx(1.0 / ms.weight).epsilon(0.6));
+  CHECK(ms.variance_m2() >= 1.0 / ms.weight);
+  // Scattered by 5 sigmas: some 25 times the variance (sum of w d^2 over the degrees of freedom).
+  CHECK(mt.variance_m2() > 20.0 / mt.weight);
+  CHECK(mt.variance_m2() < 30.0 / mt.weight);
+  // A single observation has no scatter to judge by.
+  const int u = map.add_line(line_points({0, 2}, {3, 2}, 60), 1);
+  REQUIRE(map.observe_end(u, {3.0, 2.0}, out, sigma));
+  const EndMark& mu = map.feature(u).marks[static_cast<std::size_t>(map.find_mark(u, {3.0, 2.0}, out, 0.1))];
+  CHECK(mu.variance_m2() == Approx(sigma * sigma));
+}
+
+TEST_CASE("an end mark's scatter fades with its old observations", "[core][map][ends]") {
+  MapParams mp;
+  mp.end_mark_observations_cap = 10.0;
+  FeatureMap map(mp);
+  const int s = map.add_line(line_points({0, 0}, {3, 0}, 60), 1);
+  const Vec2 out(1.0, 0.0);
+  const double sigma = 0.01;
+  // First a viewpoint that misplaces the end by 5 sigmas either way, then 100 views that agree.
+  for (int i = 0; i < 10; ++i) REQUIRE(map.observe_end(s, {3.0 + (i % 2 == 0 ? 0.05 : -0.05), 0.0}, out, sigma));
+  const int k = map.find_mark(s, {3.0, 0.0}, out, 0.1);
+  REQUIRE(k >= 0);
+  const EndMark& m = map.feature(s).marks[static_cast<std::size_t>(k)];
+  CHECK(m.variance_m2() > 10.0 / m.weight);
+  for (int i = 0; i < 100; ++i) REQUIRE(map.observe_end(s, {3.0, 0.0}, out, sigma));
+  CHECK(m.variance_m2() < 1.5 / m.weight);
+  CHECK(m.weight <= 11.0 / (sigma * sigma));
+}
+
 TEST_CASE("an end observed in the middle of a line or off it makes no mark", "[core][map][ends]") {
   FeatureMap map;
   const int s = map.add_line(line_points({0, 0}, {3, 0}, 60), 1);
