@@ -763,6 +763,14 @@ void FeatureExtractor::locate_wall_ends(FeatureSet& out) {
       }
       Vec2 q, t;
       feature_end(f, side, q, t);
+      // How far the wall's fitted end lies off the wall (perpendicular): a line's end is known to
+      // 2 sigma / sqrt(n) from n points; a curve's end only from its last few points.
+      const auto end_perp_sigma = [&](const Feature& g, int g_side) {
+        const int n = g.last_point - g.first_point + 1;
+        const int n_eff = g.kind == FeatureKind::kCurve ? std::min(n, P.wall_end_curve_points) : n;
+        const Vec2& pe = out.points[static_cast<std::size_t>(g_side == 0 ? g.first_point : g.last_point)];
+        return 2.0 * sigma_m(pe.norm()) / std::sqrt(static_cast<double>(std::max(n_eff, 1)));
+      };
       // A corner: the neighbour starts at the next point and turns away.
       const int owner = k_next >= 0 ? w.end_owner[k_next] : -1;
       if (owner >= 0 && owner / 2 != i) {
@@ -776,7 +784,15 @@ void FeatureExtractor::locate_wall_ends(FeatureSet& out) {
           const double b = cross2(qh - q, t) / sn;
           if (std::abs(a) <= P.corner_max_offset_m && std::abs(b) <= P.corner_max_offset_m) {
             f.end_point[side] = q + a * t;
-            f.end_sigma_m[side] = static_cast<float>(P.wall_end_sigma_floor_m);
+            // Along this wall, the corner moves with the other wall's offset / sin and this
+            // wall's own offset / tan of the angle between them.
+            double var = P.wall_end_sigma_floor_m * P.wall_end_sigma_floor_m;
+            if (P.wall_end_fit_sigma) {
+              const double sh = end_perp_sigma(h, owner % 2), sf = end_perp_sigma(f, side);
+              const double cs = t.dot(th);
+              var += (sh * sh + sf * sf * cs * cs) / (sn * sn);
+            }
+            f.end_sigma_m[side] = static_cast<float>(std::sqrt(var));
           }
           continue;
         }
@@ -800,7 +816,17 @@ void FeatureExtractor::locate_wall_ends(FeatureSet& out) {
       if (gap <= 0.0 || gap > P.wall_end_max_gap_m) continue;
       const double mu = std::max(0.0, 0.5 * (mu_last + mu_next));
       f.end_point[side] = q + mu * t;
-      f.end_sigma_m[side] = static_cast<float>(std::hypot(gap / std::sqrt(12.0), P.wall_end_sigma_floor_m));
+      double var = gap * gap / 12.0 + P.wall_end_sigma_floor_m * P.wall_end_sigma_floor_m;
+      if (P.wall_end_fit_sigma) {
+        // The beams cut the fitted wall: its offset moves the cuts along it by offset / tan of
+        // the beam's incidence (a grazing view locates the end poorly).
+        const Vec2 u = out.points[static_cast<std::size_t>(k_end)].normalized();
+        const double sn = std::abs(cross2(u, t));
+        const double cot = std::sqrt(std::max(0.0, 1.0 - sn * sn)) / sn;
+        const double sp = end_perp_sigma(f, side) * cot;
+        var += sp * sp;
+      }
+      f.end_sigma_m[side] = static_cast<float>(std::sqrt(var));
     }
   }
 }

@@ -111,6 +111,11 @@ struct FeatureParams {
   double wall_end_max_gap_m = 0.25;
   double wall_end_min_sin = 0.3;
   double wall_end_sigma_floor_m = 0.01;
+  /// The sigma also counts how well the wall's end is fitted (its offset off the wall, from the
+  /// range noise and the points behind it, moved along the wall by the view's incidence or the
+  /// corner's angle); a curve's end counts only its last wall_end_curve_points points.
+  bool wall_end_fit_sigma = true;
+  int wall_end_curve_points = 20;
   /// Only features this long, and curves no tighter than this radius (through their ends and
   /// middle), locate their ends: a column's ends are silhouettes that move with the viewpoint.
   double wall_end_min_length_m = 0.5;

@@ -52,6 +52,8 @@ void read_section(TableReader& t, core::FeatureParams& p) {
   t.get("wall_end_max_gap_m", p.wall_end_max_gap_m, 0.001, 10.0);
   t.get("wall_end_min_sin", p.wall_end_min_sin, 0.0, 1.0);
   t.get("wall_end_sigma_floor_m", p.wall_end_sigma_floor_m, 0.0001, 1.0);
+  t.get("wall_end_fit_sigma", p.wall_end_fit_sigma);
+  t.get("wall_end_curve_points", p.wall_end_curve_points, 2, 4096);
   t.get("wall_end_min_length_m", p.wall_end_min_length_m, 0.0, 100.0);
   t.get("wall_end_min_radius_m", p.wall_end_min_radius_m, 0.0, 1e6);
   t.get("corner_min_angle_rad", p.corner_min_angle_rad, 0.0, 1.58);

@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <memory>
+#include <numbers>
 #include <random>
 #include <vector>
 
@@ -83,9 +84,10 @@ void check_doorway(bool far_wall) {
     CHECK(along < 0.015);
     CHECK(along < 3.0 * F.end_sigma_m[side]);
     CHECK(across < 0.005);
-    // The sigma is that of a uniform error over the gap of two beams (about 1-3 cm here).
+    // The sigma: a uniform error over the gap of two beams, and the fitted wall's offset moved
+    // along it by the beam's incidence (about 1-3 cm here).
     CHECK(F.end_sigma_m[side] >= FeatureParams{}.wall_end_sigma_floor_m);
-    CHECK(F.end_sigma_m[side] < 0.02);
+    CHECK(F.end_sigma_m[side] < 0.03);
   });
 }
 
@@ -141,11 +143,84 @@ TEST_CASE("wall ends: a concave room corner is located at the corner within 1 cm
     const double err = (F.end_point[static_cast<std::size_t>(best_side)] - corner).norm();
     INFO("corner error " << err);
     CHECK(err < 0.01);
-    // A corner is an intersection, not a gap: its sigma is the floor.
-    CHECK(F.end_sigma_m[best_side] == Approx(FeatureParams{}.wall_end_sigma_floor_m));
+    // A corner is an intersection, not a gap: its sigma is the floor and what the two walls'
+    // offsets (well measured this near) move it by.
+    CHECK(F.end_sigma_m[best_side] >= FeatureParams{}.wall_end_sigma_floor_m);
+    CHECK(F.end_sigma_m[best_side] < 1.2 * FeatureParams{}.wall_end_sigma_floor_m);
     ++corners;
   }
   CHECK(corners == 2);
+}
+
+TEST_CASE("wall ends: a jamb seen at a grazing incidence gets the larger sigma it has", "[features][ends]") {
+  // A: a round wall (radius 3.5 m, convex toward the laser, as a hall's wall seen from the
+  // corridor round it) whose jamb at (1.5, 1.4), short of the wall's silhouette, is seen at a
+  // grazing 19 deg with nothing behind it in range; B: a straight wall whose jamb at (0.3, -1.5) is seen nearly square-on, past onto a far
+  // wall.
+  Scene s;
+  const Vec2 c(0.0, 4.6);
+  const double radius = 3.5, a0 = 250.0 * std::numbers::pi / 180.0, a1 = 295.0 * std::numbers::pi / 180.0;
+  const int chords = 55;  // 5 cm chords: a polygon the laser cannot tell from the arc
+  auto on_arc = [&](int k) {
+    const double a = a0 + (a1 - a0) * k / chords;
+    return Vec2(c.x() + radius * std::cos(a), c.y() + radius * std::sin(a));
+  };
+  s.segments.push_back({{-2.0, -1.5}, {0.3, -1.5}});   // 0: B
+  s.segments.push_back({{-4.0, -3.0}, {8.0, -3.0}});   // 1: behind B
+  for (int k = 0; k < chords; ++k) s.segments.push_back({on_arc(k), on_arc(k + 1)});  // 2...: A
+  const Vec2 end_a = on_arc(chords), end_b(0.3, -1.5);
+  const Vec2 along_a(-std::sin(a1), std::cos(a1));
+  // The features of A: those mostly on its chords.
+  auto features_on_a = [&](const EndRig& rig) {
+    std::vector<int> out;
+    for (int f = 0; f < rig.fs->count; ++f) {
+      const Feature& F = rig.item(f);
+      int on = 0;
+      for (int b = F.first_beam; b <= F.last_beam; ++b) on += rig.hit[static_cast<std::size_t>(b)] >= 2;
+      if (2 * on > F.last_beam - F.first_beam + 1) out.push_back(f);
+    }
+    return out;
+  };
+  // Noisy scans (1 % of the range, the extractor's own noise model): the spread of each located
+  // end along its wall against its sigmas, with the fit's term and without.
+  for (const bool fit : {true, false}) {
+    FeatureParams p;
+    p.wall_end_fit_sigma = fit;
+    EndRig rig(p);
+    double z2_a = 0.0, z2_b = 0.0, sigma_a = 0.0, sigma_b = 0.0;
+    int n_a = 0, n_b = 0;
+    for (unsigned seed = 1; seed <= 60; ++seed) {
+      rig.extract(s, 0.01, seed);
+      for (int e = 0; e < 2; ++e) {
+        const Vec2 truth = e == 0 ? end_a : end_b;
+        for (int f : e == 0 ? features_on_a(rig) : rig.features_on(0)) {
+          const Feature& F = rig.item(f);
+          const int side = side_near(F, truth);
+          if (!(F.end_sigma_m[side] > 0.0f) || (F.end_point[static_cast<std::size_t>(side)] - truth).norm() > 0.3) continue;
+          const double err = (F.end_point[static_cast<std::size_t>(side)] - truth).dot(e == 0 ? along_a : Vec2(1.0, 0.0));
+          const double z = err / F.end_sigma_m[side];
+          (e == 0 ? z2_a : z2_b) += z * z;
+          (e == 0 ? sigma_a : sigma_b) += F.end_sigma_m[side];
+          ++(e == 0 ? n_a : n_b);
+        }
+      }
+    }
+    INFO("fit " << fit << ": grazing n " << n_a << " rms z " << std::sqrt(z2_a / std::max(n_a, 1)) << " mean sigma "
+                << sigma_a / std::max(n_a, 1) << "; square-on n " << n_b << " rms z "
+                << std::sqrt(z2_b / std::max(n_b, 1)) << " mean sigma " << sigma_b / std::max(n_b, 1));
+    REQUIRE(n_a >= 30);
+    REQUIRE(n_b >= 30);
+    const double rms_z_a = std::sqrt(z2_a / n_a), rms_z_b = std::sqrt(z2_b / n_b);
+    if (fit) {
+      // The sigmas say how far the ends stray, at either incidence.
+      CHECK(rms_z_a < 1.5);
+      CHECK(rms_z_b < 1.5);
+      CHECK(sigma_a / n_a > 1.5 * sigma_b / n_b);
+    } else {
+      // The gap alone: the grazing end strays well beyond its sigma.
+      CHECK(rms_z_a > 1.5);
+    }
+  }
 }
 
 TEST_CASE("wall ends: an end occluded by a nearer box is not located", "[features][ends]") {
