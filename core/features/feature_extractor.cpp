@@ -737,6 +737,14 @@ void FeatureExtractor::locate_wall_ends(FeatureSet& out) {
     w.end_owner[f.first_point] = 2 * i;
     w.end_owner[f.last_point] = 2 * i + 1;
   }
+  // How far the wall's fitted end lies off the wall (perpendicular): a line's end is known to
+  // 2 sigma / sqrt(n) from n points; a curve's end only from its last few points.
+  const auto end_perp_sigma = [&](const Feature& g, int g_side) {
+    const int n = g.last_point - g.first_point + 1;
+    const int n_eff = g.kind == FeatureKind::kCurve ? std::min(n, P.wall_end_curve_points) : n;
+    const Vec2& pe = out.points[static_cast<std::size_t>(g_side == 0 ? g.first_point : g.last_point)];
+    return 2.0 * sigma_m(pe.norm()) / std::sqrt(static_cast<double>(std::max(n_eff, 1)));
+  };
   for (int i = 0; i < out.count; ++i) {
     Feature& f = out.items[static_cast<std::size_t>(i)];
     f.end_sigma_m = {0.0f, 0.0f};
@@ -763,14 +771,6 @@ void FeatureExtractor::locate_wall_ends(FeatureSet& out) {
       }
       Vec2 q, t;
       feature_end(f, side, q, t);
-      // How far the wall's fitted end lies off the wall (perpendicular): a line's end is known to
-      // 2 sigma / sqrt(n) from n points; a curve's end only from its last few points.
-      const auto end_perp_sigma = [&](const Feature& g, int g_side) {
-        const int n = g.last_point - g.first_point + 1;
-        const int n_eff = g.kind == FeatureKind::kCurve ? std::min(n, P.wall_end_curve_points) : n;
-        const Vec2& pe = out.points[static_cast<std::size_t>(g_side == 0 ? g.first_point : g.last_point)];
-        return 2.0 * sigma_m(pe.norm()) / std::sqrt(static_cast<double>(std::max(n_eff, 1)));
-      };
       // A corner: the neighbour starts at the next point and turns away.
       const int owner = k_next >= 0 ? w.end_owner[k_next] : -1;
       if (owner >= 0 && owner / 2 != i) {

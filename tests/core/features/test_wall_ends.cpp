@@ -155,8 +155,8 @@ TEST_CASE("wall ends: a concave room corner is located at the corner within 1 cm
 TEST_CASE("wall ends: a jamb seen at a grazing incidence gets the larger sigma it has", "[features][ends]") {
   // A: a round wall (radius 3.5 m, convex toward the laser, as a hall's wall seen from the
   // corridor round it) whose jamb at (1.5, 1.4), short of the wall's silhouette, is seen at a
-  // grazing 19 deg with nothing behind it in range; B: a straight wall whose jamb at (0.3, -1.5) is seen nearly square-on, past onto a far
-  // wall.
+  // grazing 19 deg with nothing behind it in range; B: a straight wall whose jamb at (0.3, -1.5)
+  // is seen nearly square-on, past onto a far wall.
   Scene s;
   const Vec2 c(0.0, 4.6);
   const double radius = 3.5, a0 = 250.0 * std::numbers::pi / 180.0, a1 = 295.0 * std::numbers::pi / 180.0;

@@ -264,6 +264,17 @@ TEST_CASE("merging two overlapping lines keeps one with both extents", "[core][m
 
 // End marks (EndMark, observe_end / find_mark): where walls really end, kept on map features.
 
+namespace {
+
+/// The mark of `slot` at p facing `out` (it must be there).
+const EndMark& mark_near(const FeatureMap& map, int slot, const Vec2& p, const Vec2& out) {
+  const int k = map.find_mark(slot, p, out, 0.1);
+  REQUIRE(k >= 0);
+  return map.feature(slot).marks[static_cast<std::size_t>(k)];
+}
+
+}  // namespace
+
 TEST_CASE("an end observed near a line's end makes a mark and repeated observations average it", "[core][map][ends]") {
   FeatureMap map;
   const int s = map.add_line(line_points({0, 0}, {3, 0}, 60), 1);
@@ -315,8 +326,8 @@ TEST_CASE("an end mark whose observations scatter beyond their sigmas is trusted
     REQUIRE(map.observe_end(s, {3.0 + nd(rng), 0.0}, out, sigma));
     REQUIRE(map.observe_end(t, {3.0 + (i % 2 == 0 ? 5.0 : -5.0) * sigma, 1.0}, out, sigma));
   }
-  const EndMark& ms = map.feature(s).marks[static_cast<std::size_t>(map.find_mark(s, {3.0, 0.0}, out, 0.1))];
-  const EndMark& mt = map.feature(t).marks[static_cast<std::size_t>(map.find_mark(t, {3.0, 1.0}, out, 0.1))];
+  const EndMark& ms = mark_near(map, s, {3.0, 0.0}, out);
+  const EndMark& mt = mark_near(map, t, {3.0, 1.0}, out);
   // Both averaged 20 observations of the same sigma: the same weight.
   CHECK(ms.weight == Approx(20.0 / (sigma * sigma)));
   CHECK(mt.weight == Approx(20.0 / (sigma * sigma)));
@@ -329,7 +340,7 @@ TEST_CASE("an end mark whose observations scatter beyond their sigmas is trusted
   // A single observation has no scatter to judge by.
   const int u = map.add_line(line_points({0, 2}, {3, 2}, 60), 1);
   REQUIRE(map.observe_end(u, {3.0, 2.0}, out, sigma));
-  const EndMark& mu = map.feature(u).marks[static_cast<std::size_t>(map.find_mark(u, {3.0, 2.0}, out, 0.1))];
+  const EndMark& mu = mark_near(map, u, {3.0, 2.0}, out);
   CHECK(mu.variance_m2() == Approx(sigma * sigma));
 }
 
@@ -342,9 +353,7 @@ TEST_CASE("an end mark's scatter fades with its old observations", "[core][map][
   const double sigma = 0.01;
   // First a viewpoint that misplaces the end by 5 sigmas either way, then 100 views that agree.
   for (int i = 0; i < 10; ++i) REQUIRE(map.observe_end(s, {3.0 + (i % 2 == 0 ? 0.05 : -0.05), 0.0}, out, sigma));
-  const int k = map.find_mark(s, {3.0, 0.0}, out, 0.1);
-  REQUIRE(k >= 0);
-  const EndMark& m = map.feature(s).marks[static_cast<std::size_t>(k)];
+  const EndMark& m = mark_near(map, s, {3.0, 0.0}, out);
   CHECK(m.variance_m2() > 10.0 / m.weight);
   for (int i = 0; i < 100; ++i) REQUIRE(map.observe_end(s, {3.0, 0.0}, out, sigma));
   CHECK(m.variance_m2() < 1.5 / m.weight);
