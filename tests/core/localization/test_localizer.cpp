@@ -644,3 +644,70 @@ TEST_CASE("a long map wall is not reshaped by one curve over it and a corner", "
   CHECK(reshaped_by_corner_curve(100.0, wall_m) == 1);
   CHECK(wall_m == 0.0);
 }
+
+namespace {
+
+// A convex wall seen from outside (the rotunda's hall wall from its ring corridor): an arc of
+// radius 6 m ending at a door jamb at 30 deg, nothing beyond it in range (the enclosing box is
+// far out of range).
+const char* kHallWall = R"({"format": "splam-world/1", "name": "hall-wall", "start": {"x": 6.672, "y": 2.428, "theta": 1.92},
+  "walls": [{"type": "arc", "center": [0, 0], "radius": 6, "start_deg": -40, "end_deg": 30},
+            {"type": "polyline", "points": [[-30, -30], [30, -30], [30, 30], [-30, 30]], "closed": true}]})";
+
+std::vector<Vec2> arc_deg(double radius, double from_deg, double to_deg) {
+  std::vector<Vec2> arc;
+  for (double a = from_deg; a <= to_deg + 1e-9; a += 1.0)
+    arc.emplace_back(radius * std::cos(a * std::numbers::pi / 180.0), radius * std::sin(a * std::numbers::pi / 180.0));
+  return arc;
+}
+
+}  // namespace
+
+TEST_CASE("a wall end past a long map piece goes to the tip piece that ends there", "[core][localization][ends]") {
+  // A long wall is mapped in pieces (a curve stops at its vertex budget; the rest becomes a new
+  // curve). The observation of the wall is associated first with the long piece, which does not
+  // end at the jamb: the located end must still reach a mark, on the tip piece that ends there.
+  const splam::hil::World world = splam::test::load_world(kHallWall);
+  MapParams mp;
+  mp.curve_vertices = 128;  // 6.35 m: the long piece (6.8 m) is at its budget and grows no further
+  Localizer loc(FeatureParams{}, LocalizerParams{}, mp);
+  ScanSpec spec;
+  spec.noise_m = 0.005;
+  std::mt19937 rng(3);
+  const Pose2 truth{6.672, 2.428, 110.0 * std::numbers::pi / 180.0};  // 7.1 m from the centre at 20 deg, heading round
+  loc.reset(truth);
+  loc.process(ray_scan(world, truth, spec, &rng), truth);
+  FeatureMap& map = loc.mutable_map();
+  map.clear();
+  const int long_piece = map.add_curve(arc_deg(6.0, -40.0, 25.0), loc.scans());
+  const int tip_piece = map.add_curve(arc_deg(6.0, 24.0, 30.0), loc.scans());
+  REQUIRE(long_piece >= 0);
+  REQUIRE(tip_piece >= 0);
+  const Vec2 jamb(6.0 * std::cos(std::numbers::pi / 6.0), 6.0 * std::sin(std::numbers::pi / 6.0));
+  int located = 0, primary_long = 0;
+  for (int k = 0; k < 10; ++k) {
+    loc.process(ray_scan(world, truth, spec, &rng), truth);
+    const FeatureSet& fs = loc.last_features();
+    for (int i = 0; i < fs.count; ++i) {
+      const Feature& f = fs.items[static_cast<std::size_t>(i)];
+      for (int side = 0; side < 2; ++side) {
+        if (!(f.end_sigma_m[side] > 0.0f) || (truth.transform(f.end_point[side]) - jamb).norm() > 0.1) continue;
+        ++located;
+        primary_long += loc.associated_slot(i) == long_piece;
+      }
+    }
+  }
+  REQUIRE(located >= 8);
+  CHECK(primary_long == located);  // the case in question: the long piece is the primary
+  const auto& tip = map.feature(tip_piece);
+  double best = 1e9;
+  int obs = 0;
+  for (const EndMark& m : tip.marks)
+    if (m.weight > 0.0 && (m.p - jamb).norm() < best) {
+      best = (m.p - jamb).norm();
+      obs = m.observations;
+    }
+  CHECK(best < 0.03);
+  CHECK(obs == located);
+  for (const EndMark& m : map.feature(long_piece).marks) CHECK((m.weight == 0.0 || (m.p - jamb).norm() > 0.2));
+}
