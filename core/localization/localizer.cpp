@@ -992,7 +992,7 @@ void Localizer::update_map(const FeatureSet& fs, const Pose2& T_map_base, Locali
         map_.touch(slot, scan_count_);
       }
       if (map_.feature(slot).length_m > len_before + 0.05) r.extended++;
-      observe_ends(f, slot, T_map_laser, &o);
+      observe_ends(f, slot, T_map_laser);
       mark_touched(slot);
       for (int ai = 0; ai < o.assoc_count; ++ai)
         if (ai != best && o.assoc[static_cast<std::size_t>(ai)].points > 0) {
@@ -1045,22 +1045,14 @@ void Localizer::update_map(const FeatureSet& fs, const Pose2& T_map_base, Locali
   }
 }
 
-void Localizer::observe_ends(const Feature& f, int slot, const Pose2& T_map_laser, const Observation* o) {
+void Localizer::observe_ends(const Feature& f, int slot, const Pose2& T_map_laser) {
   for (int side = 0; side < 2; ++side) {
     if (!(f.end_sigma_m[side] > 0.0f)) continue;
     Vec2 q, t_out;
     feature_end(f, side, q, t_out);
     const Vec2 p_map = T_map_laser.transform(f.end_point[static_cast<std::size_t>(side)]);
     const Vec2 out_map = T_map_laser.transform(t_out) - T_map_laser.translation();
-    if (map_.observe_end(slot, p_map, out_map, f.end_sigma_m[side]) || o == nullptr) continue;
-    // The primary map feature does not end there (a long wall mapped in pieces, the tip a piece
-    // of its own): the end goes to the associated piece that does. Left out, the tip's mark was
-    // never made while the long piece stayed primary (190 scans on the rotunda's hall wall, the
-    // only end in view: the pose drifted round the ring meanwhile).
-    for (int ai = 0; ai < o->assoc_count; ++ai) {
-      const int s2 = o->assoc[static_cast<std::size_t>(ai)].slot;
-      if (s2 != slot && map_.observe_end(s2, p_map, out_map, f.end_sigma_m[side])) break;
-    }
+    map_.observe_end(slot, p_map, out_map, f.end_sigma_m[side]);
   }
 }
 

@@ -248,9 +248,8 @@ class Localizer {
   void add_unmapped_ends(const Observation& o, LocalizationResult& r);
   /// [rt] A new map curve from points (map frame), or -1; a refusal of a full map sets r.map_full.
   int add_map_curve(std::span<const Vec2> points, LocalizationResult& r);
-  /// [rt] The located wall ends of observation f (laser frame) into the end marks of map slot,
-  /// or, for an end slot does not have, of another map feature associated with o that has it.
-  void observe_ends(const Feature& f, int slot, const Pose2& T_map_laser, const Observation* o = nullptr);
+  /// [rt] The located wall ends of observation f (laser frame) into the end marks of map slot.
+  void observe_ends(const Feature& f, int slot, const Pose2& T_map_laser);
   /// [rt] Notes a slot updated or added this scan (merged around after the update).
   void mark_touched(int slot);
   /// A map line observed as curve f (points map_points, map frame) that it does not fit.
