@@ -186,6 +186,35 @@ SimResult run_tour_on_truth_map(const World& world, const Tour& tour, const SimP
   return run_tour(world, tour, fixed, *localizer, &mapper->map());
 }
 
+double aligned_ate_rmse_m(std::span<const SimSample> samples, double* rotation_rad) {
+  if (rotation_rad != nullptr) *rotation_rad = 0.0;
+  if (samples.empty()) return 0.0;
+  const double n = static_cast<double>(samples.size());
+  Eigen::Vector2d me = Eigen::Vector2d::Zero(), mt = Eigen::Vector2d::Zero();
+  for (const SimSample& s : samples) {
+    me += s.estimate.translation();
+    mt += s.truth.translation();
+  }
+  me /= n;
+  mt /= n;
+  // The rotation that maximises sum t_i . R e_i (centred): atan2 of the summed cross and dot.
+  double dot = 0.0, cross = 0.0;
+  for (const SimSample& s : samples) {
+    const Eigen::Vector2d e = s.estimate.translation() - me, t = s.truth.translation() - mt;
+    dot += e.dot(t);
+    cross += e.x() * t.y() - e.y() * t.x();
+  }
+  const double th = std::atan2(cross, dot);
+  const double c = std::cos(th), sn = std::sin(th);
+  Eigen::Matrix2d R;
+  R << c, -sn, sn, c;
+  double sq = 0.0;
+  for (const SimSample& s : samples)
+    sq += (R * (s.estimate.translation() - me) + mt - s.truth.translation()).squaredNorm();
+  if (rotation_rad != nullptr) *rotation_rad = th;
+  return std::sqrt(sq / n);
+}
+
 SimResult run_tour(const World& world, const Tour& tour, const SimParams& params, core::Localizer& localizer,
                    const core::FeatureMap* fixed_map) {
   SimResult res;
@@ -218,6 +247,15 @@ SimResult run_tour(const World& world, const Tour& tour, const SimParams& params
         s.degenerate_dims = r.degenerate_dims;
         s.residual_rms_m = r.residual_rms_m;
         s.quality = r.quality;
+        s.rot_scale = localizer.odometry_rotation_scale();
+        s.rot_per_m = localizer.odometry_rotation_per_m();
+        s.trans_scale = localizer.odometry_translation_scale();
+        s.observed = r.observed;
+        s.added = r.added;
+        s.extended = r.extended;
+        s.merged = r.merged;
+        s.pruned = r.pruned;
+        s.reshaped = r.reshaped;
         s.status = r.status;
         s.latency_us = std::chrono::duration<double, std::micro>(t1 - t0).count();
         if (r.status == core::LocStatus::kPredictionOnly) ++res.prediction_only;
@@ -232,6 +270,7 @@ SimResult run_tour(const World& world, const Tour& tour, const SimParams& params
   const double n = static_cast<double>(std::max<std::size_t>(res.samples.size(), 1));
   res.ate_rmse_m = std::sqrt(sq / n);
   res.odom_ate_rmse_m = std::sqrt(sq_odo / n);
+  res.ate_aligned_rmse_m = aligned_ate_rmse_m(res.samples, &res.ate_alignment_rad);
   if (!res.samples.empty()) {
     res.final_pos_err_m = res.samples.back().pos_err_m;
     res.final_heading_err_deg = res.samples.back().heading_err_rad * 180.0 / std::numbers::pi;

@@ -9,6 +9,7 @@
 #include <cstdint>
 #include <memory>
 #include <random>
+#include <span>
 #include <vector>
 
 #include "core/features/feature_params.hpp"
@@ -67,6 +68,10 @@ struct SimSample {
   int degenerate_dims = 0;
   double residual_rms_m = 0.0;
   double quality = 0.0;
+  // The localizer's learnt odometry calibration after this scan (1, 0, 1 when off).
+  double rot_scale = 1.0, rot_per_m = 0.0, trans_scale = 1.0;
+  // The map update of this scan.
+  int observed = 0, added = 0, extended = 0, merged = 0, pruned = 0, reshaped = 0;
   core::LocStatus status = core::LocStatus::kInitialized;
   double latency_us = 0.0;
 };
@@ -77,6 +82,8 @@ struct SimResult {
   bool collided = false;
   double distance_m = 0.0;
   double ate_rmse_m = 0.0, odom_ate_rmse_m = 0.0;
+  // After the rigid motion that best aligns the estimates with the truth (aligned_ate_rmse_m).
+  double ate_aligned_rmse_m = 0.0, ate_alignment_rad = 0.0;
   double max_pos_err_m = 0.0, max_heading_err_deg = 0.0;
   double final_pos_err_m = 0.0, final_heading_err_deg = 0.0;
   std::uint64_t prediction_only = 0;
@@ -147,6 +154,13 @@ std::unique_ptr<core::Localizer> make_localizer(const SimParams& params);
 /// to that true pose (the map frame is the world frame). The localizer is the caller's (its map is
 /// there to read after the run). With `fixed_map`, the localizer (update_map off, or
 /// std::invalid_argument) localizes against a copy of that map instead of mapping.
+/// ATE RMSE of the estimates after the rigid 2-D motion that best fits them to the truth (the
+/// closed-form least-squares rotation and translation: the TUM RGB-D benchmark's ATE). The raw
+/// ATE needs no alignment here (the estimate starts at the true pose); this one leaves out an
+/// error shared by the whole run, such as the map turned about a point. rotation_rad (optional)
+/// receives the alignment's rotation.
+double aligned_ate_rmse_m(std::span<const SimSample> samples, double* rotation_rad = nullptr);
+
 SimResult run_tour(const World& world, const Tour& tour, const SimParams& params, core::Localizer& localizer,
                    const core::FeatureMap* fixed_map = nullptr);
 

@@ -89,12 +89,13 @@ int main(int argc, char** argv) {
       std::FILE* f = std::fopen(scan_log_arg.c_str(), "w");
       if (f == nullptr) throw std::runtime_error("cannot write " + scan_log_arg);
       std::fputs("t_s,distance_m,true_x,true_y,true_th,pos_err_m,heading_err_deg,matched,matched_points,"
-                 "degenerate_dims,residual_rms_m,quality,status\n", f);
+                 "degenerate_dims,residual_rms_m,quality,status,rot_scale,rot_per_m,trans_scale,observed,added,extended,merged,pruned,reshaped\n", f);
       for (const auto& s : r.samples)
-        std::fprintf(f, "%.2f,%.3f,%.3f,%.3f,%.4f,%.4f,%.3f,%d,%d,%d,%.4f,%.3f,%s\n", s.t_s, s.distance_m, s.truth.x_m,
+        std::fprintf(f, "%.2f,%.3f,%.3f,%.3f,%.4f,%.4f,%.3f,%d,%d,%d,%.4f,%.3f,%s,%.5f,%.6f,%.5f,%d,%d,%d,%d,%d,%d\n", s.t_s, s.distance_m, s.truth.x_m,
                      s.truth.y_m, s.truth.th_rad, s.pos_err_m, s.heading_err_rad * 180.0 / 3.14159265358979,
                      s.matched, s.matched_points, s.degenerate_dims, s.residual_rms_m, s.quality,
-                     core::loc_status_name(s.status));
+                     core::loc_status_name(s.status), s.rot_scale, s.rot_per_m, s.trans_scale, s.observed, s.added, s.extended,
+                     s.merged, s.pruned, s.reshaped);
       std::fclose(f);
     }
     std::string err;
@@ -154,6 +155,8 @@ int main(int argc, char** argv) {
       s.extra["coverage"] = coverage.coverage();
       s.extra["ate_rmse_m"] = r.ate_rmse_m;
       s.extra["odom_ate_rmse_m"] = r.odom_ate_rmse_m;
+      s.extra["ate_aligned_rmse_m"] = r.ate_aligned_rmse_m;
+      s.extra["ate_alignment_deg"] = r.ate_alignment_rad * 180.0 / 3.14159265358979;
       s.extra["max_pos_err_m"] = r.max_pos_err_m;
       s.extra["max_heading_err_deg"] = r.max_heading_err_deg;
       s.extra["final_pos_err_m"] = r.final_pos_err_m;
@@ -170,10 +173,11 @@ int main(int argc, char** argv) {
       if (!host::io::write_summary_json(out / "summary.json", s, err)) throw std::runtime_error(err);
     }
     std::printf("%s: distance_m %.1f scans %zu ate_rmse_m %.4f odom_ate_rmse_m %.3f max_pos_err_m %.3f "
-                "max_heading_err_deg %.2f final_pos_err_m %.3f prediction_only %llu features %d odometry_scale %.4f rotation_scale %.4f rotation_per_m %.4f%s\n",
+                "max_heading_err_deg %.2f final_pos_err_m %.3f prediction_only %llu features %d odometry_scale %.4f rotation_scale %.4f rotation_per_m %.4f ate_aligned_rmse_m %.4f ate_alignment_deg %.3f%s\n",
                 tour_path.filename().c_str(), r.distance_m, r.samples.size(), r.ate_rmse_m, r.odom_ate_rmse_m,
                 r.max_pos_err_m, r.max_heading_err_deg, r.final_pos_err_m,
-                static_cast<unsigned long long>(r.prediction_only), r.features, r.odometry_scale, r.odometry_rotation_scale, r.odometry_rotation_per_m, r.collided ? " COLLIDED" : "");
+                static_cast<unsigned long long>(r.prediction_only), r.features, r.odometry_scale, r.odometry_rotation_scale, r.odometry_rotation_per_m,
+                r.ate_aligned_rmse_m, r.ate_alignment_rad * 180.0 / 3.14159265358979, r.collided ? " COLLIDED" : "");
     return r.tour_finished && !r.collided ? 0 : 1;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "sim-tour: %s\n", e.what());

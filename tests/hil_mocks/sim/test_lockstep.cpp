@@ -32,6 +32,30 @@ Tour box_tour() {
 
 }  // namespace
 
+TEST_CASE("aligned ATE removes an error shared by the whole run and keeps the rest", "[sim]") {
+  // A run whose estimates are the truth turned 1 deg about (22, 22): raw ATE of centimetres, none aligned.
+  std::vector<SimSample> samples;
+  const double a = 1.0 * kDeg;
+  for (int i = 0; i < 200; ++i) {
+    SimSample s;
+    const double phi = 0.03 * i;
+    s.truth = Pose2{22.0 + 7.0 * std::cos(phi), 22.0 + 7.0 * std::sin(phi), phi + std::numbers::pi / 2};
+    const double dx = s.truth.x_m - 22.0, dy = s.truth.y_m - 22.0;
+    s.estimate = Pose2{22.0 + std::cos(a) * dx - std::sin(a) * dy, 22.0 + std::sin(a) * dx + std::cos(a) * dy,
+                       s.truth.th_rad + a};
+    samples.push_back(s);
+  }
+  double rot = 0.0;
+  CHECK(aligned_ate_rmse_m(samples, &rot) < 1e-9);
+  CHECK(rot == Approx(-a).margin(1e-9));  // the estimates turned back onto the truth
+  // An error that is not shared stays: every other estimate 4 cm off to one side.
+  for (std::size_t i = 0; i < samples.size(); i += 2) samples[i].estimate.x_m += 0.04;
+  const double aligned = aligned_ate_rmse_m(samples);
+  CHECK(aligned > 0.015);
+  CHECK(aligned < 0.025);  // half the samples 4 cm off, about a mean of 2 cm: 2 cm RMS
+  CHECK(aligned_ate_rmse_m({}) == 0.0);
+}
+
 TEST_CASE("sim odometry has the systematic error of its parameters", "[sim]") {
   OdometryErrorParams p;
   p.trans_noise_m_per_sqrt_m = p.rot_noise_rad_per_sqrt_m = p.rot_noise_rad_per_sqrt_rad = 0.0;
