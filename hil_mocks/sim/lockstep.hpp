@@ -149,11 +149,6 @@ SimParams sim_params(const SimConfig& sim, const core::FeatureParams& features, 
 /// A localizer with the harness's parameters (laser mounted at the base centre).
 std::unique_ptr<core::Localizer> make_localizer(const SimParams& params);
 
-/// Runs the tour in lockstep: physics every physics_step_ns, a scan and a localizer step every
-/// urg.period_ns. The robot starts on the first waypoint facing the second; the localizer is reset
-/// to that true pose (the map frame is the world frame). The localizer is the caller's (its map is
-/// there to read after the run). With `fixed_map`, the localizer (update_map off, or
-/// std::invalid_argument) localizes against a copy of that map instead of mapping.
 /// ATE RMSE of the estimates after the rigid 2-D motion that best fits them to the truth (the
 /// closed-form least-squares rotation and translation: the TUM RGB-D benchmark's ATE). The raw
 /// ATE needs no alignment here (the estimate starts at the true pose); this one leaves out an
@@ -161,6 +156,11 @@ std::unique_ptr<core::Localizer> make_localizer(const SimParams& params);
 /// receives the alignment's rotation.
 double aligned_ate_rmse_m(std::span<const SimSample> samples, double* rotation_rad = nullptr);
 
+/// Runs the tour in lockstep: physics every physics_step_ns, a scan and a localizer step every
+/// urg.period_ns. The robot starts on the first waypoint facing the second; the localizer is reset
+/// to that true pose (the map frame is the world frame). The localizer is the caller's (its map is
+/// there to read after the run). With `fixed_map`, the localizer (update_map off, or
+/// std::invalid_argument) localizes against a copy of that map instead of mapping.
 SimResult run_tour(const World& world, const Tour& tour, const SimParams& params, core::Localizer& localizer,
                    const core::FeatureMap* fixed_map = nullptr);
 

@@ -7,6 +7,7 @@
 #include <charconv>
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <string>
 
@@ -26,6 +27,7 @@ int main(int argc, char** argv) {
   std::string tour_arg, out_arg, config_arg, scan_log_arg;
   std::uint32_t seed = 1;
   bool map_from_truth = false;
+  double stop_at_s = -1.0;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--tour" && i + 1 < argc) {
@@ -42,17 +44,27 @@ int main(int argc, char** argv) {
         std::fprintf(stderr, "sim-tour: --seed takes a number, not '%s'\n", v.c_str());
         return 2;
       }
+    } else if (a == "--stop-at" && i + 1 < argc) {
+      const std::string v = argv[++i];
+      char* end = nullptr;
+      stop_at_s = std::strtod(v.c_str(), &end);
+      if (end == v.c_str() || *end != '\0' || !(stop_at_s > 0.0)) {
+        std::fprintf(stderr, "sim-tour: --stop-at takes a positive number of seconds, not '%s'\n", v.c_str());
+        return 2;
+      }
     } else if (a == "--map-from-truth") {
       map_from_truth = true;
     } else if (a == "--help" || a == "-h") {
       std::puts("usage: sim-tour --tour NAME|FILE --out DIR [--seed N] [--config FILE] [--scan-log FILE]\n"
-                "                [--map-from-truth]\n"
+                "                [--map-from-truth] [--stop-at S]\n"
                 "  NAME is a tour of the config folder (config/tours/NAME.json), e.g. corridors-tour\n"
                 "  FILE: the simulated robot's config (default sim.toml of the config folder): odometry\n"
                 "  error from [sim.odometry], the localizer from [features], [localization] and [map]\n"
                 "  --scan-log FILE: one CSV line per scan with the errors and the localizer's figures\n"
                 "  --map-from-truth: first map the tour from the true poses, then localize against that\n"
-                "  fixed map (the localizer's error alone, without the drift mapping leaves in the map)");
+                "  fixed map (the localizer's error alone, without the drift mapping leaves in the map)\n"
+                "  --stop-at S: stop after S s of simulated time and write the outputs as they are then\n"
+                "  (the map of a moment of the tour; the run counts as unfinished)");
       return 0;
     } else {
       std::fprintf(stderr, "sim-tour: unknown argument '%s' (see --help)\n", a.c_str());
@@ -71,8 +83,8 @@ int main(int argc, char** argv) {
     const hil::World world = hil::World::load_file(world_path);
     const fs::path config_file = config_arg.empty() ? host::config_path("sim.toml") : fs::path(config_arg);
     const host::SplamConfig config = host::load_config(config_file);
-    const hil::sim::SimParams params =
-        hil::sim::sim_params(config.sim, config.features, config.localization, config.map, seed);
+    hil::sim::SimParams params = hil::sim::sim_params(config.sim, config.features, config.localization, config.map, seed);
+    if (stop_at_s > 0.0) params.max_sim_s = stop_at_s;
     std::unique_ptr<core::Localizer> loc;
     hil::sim::SimResult r;
     if (map_from_truth) {

@@ -48,5 +48,6 @@ TEST_CASE("config: sim.toml gives the simulated robot the issue's odometry error
   const auto robot = load_config(std::filesystem::path(SPLAM_SOURCE_DIR) / "config" / "splamd.toml");
   CHECK(robot.localization.calibrate_odometry_scale == c.localization.calibrate_odometry_scale);
   CHECK(robot.localization.d_min_m == c.localization.d_min_m);
+  CHECK(robot.localization.degenerate_eig == c.localization.degenerate_eig);
   CHECK(robot.features.split_threshold_m == c.features.split_threshold_m);
 }
