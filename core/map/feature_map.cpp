@@ -138,17 +138,18 @@ FeatureClosest closest_on_polyline(std::span<const Vec2> poly, const Vec2& p, in
   int best = 0;
   SegTest bt{std::numeric_limits<double>::infinity(), 0.0, 0.0};
   if (segment_hint < 0 || n_seg <= 3) {
-    double acc = 0.0, best_acc = 0.0;
     for (int i = 0; i < n_seg; ++i) {
       const SegTest t = seg_test(poly[i], poly[i + 1], p);
       if (t.d2 < bt.d2) {
         bt = t;
         best = i;
-        best_acc = acc;
       }
-      acc += (poly[i + 1] - poly[i]).norm();
     }
-    c.s_m = best_acc + bt.tc * (poly[best + 1] - poly[best]).norm();
+    // The arc length to the closest point, summed only up to it (a square root per segment
+    // passed was a third of the search).
+    double acc = 0.0;
+    for (int i = 0; i < best; ++i) acc += (poly[i + 1] - poly[i]).norm();
+    c.s_m = acc + bt.tc * (poly[best + 1] - poly[best]).norm();
   } else {
     best = std::min(segment_hint, n_seg - 1);
     bt = seg_test(poly[best], poly[best + 1], p);

@@ -427,30 +427,58 @@ bool BSpline2::split(double u, BSpline2& second) {
 
 int BSpline2::sample_equal_arclength(double step_m, std::span<Vec2> out) const {
   if (n_ == 0 || out.empty() || !(step_m > 0.0)) return 0;
-  std::array<double, kMaxControlPoints> span_len{};
+  // The length of every quadrature part of every span, once (the same rule as length_between):
+  // a sample then costs one 5-point rule over the start of its part per Newton step, not the
+  // whole span's rule again (that was a fifth of the per-scan time).
+  auto gl5 = [&](int s, double lo, double hi) {
+    const double hw = 0.5 * (hi - lo), mid = lo + hw;
+    double l = 0.0;
+    for (int k = 0; k < 5; ++k) l += kGlWeight[k] * hw * derivative_in_span(s, mid + hw * kGlNode[k], 1).norm();
+    return l;
+  };
+  std::array<double, static_cast<std::size_t>(kMaxControlPoints) * kGlParts> part_len{};
   double total = 0.0;
   for (int s = degree_; s < n_; ++s) {
-    span_len[s] = knots_[s + 1] > knots_[s] ? span_length(s) : 0.0;
-    total += span_len[s];
+    if (!(knots_[s + 1] > knots_[s])) continue;
+    const double h = (knots_[s + 1] - knots_[s]) / kGlParts;
+    for (int q = 0; q < kGlParts; ++q) {
+      const double l = gl5(s, knots_[s] + q * h, knots_[s] + (q + 1) * h);
+      part_len[static_cast<std::size_t>(s * kGlParts + q)] = l;
+      total += l;
+    }
   }
   const int cap = static_cast<int>(out.size());
+  const int parts = n_ * kGlParts;
   int count = 0;
-  int s = degree_;
-  double acc = 0.0;  // length before span s
-  double u_prev = u_min();
+  int pi = degree_ * kGlParts;  // current part (span pi / kGlParts)
+  double acc = 0.0;             // length before part pi
   for (int i = 0;; ++i) {
-    double target = i * step_m;
-    const bool last = target >= total - 1e-12;
-    if (last) target = total;
+    const double target = i * step_m;
     if (count == cap) break;
-    if (last) {
+    if (target >= total - 1e-12) {
       out[count++] = eval(u_max());
       break;
     }
-    while (s < n_ - 1 && acc + span_len[s] < target) acc += span_len[s++];
-    const double rem = target - acc;
-    const double u = solve_length_in_span(s, rem, std::clamp(u_prev, knots_[s], knots_[s + 1]));
-    u_prev = u;
+    while (pi < parts - 1 && acc + part_len[static_cast<std::size_t>(pi)] < target)
+      acc += part_len[static_cast<std::size_t>(pi++)];
+    const int s = pi / kGlParts, q = pi % kGlParts;
+    const double h = (knots_[s + 1] - knots_[s]) / kGlParts;
+    const double lo = knots_[s] + q * h, hi = lo + h;
+    const double len = part_len[static_cast<std::size_t>(pi)];
+    const double rem = std::clamp(target - acc, 0.0, len);
+    // Newton on the part's length from its start, kept inside the bracket.
+    double a = lo, b = hi;
+    double u = len > 0.0 ? lo + h * (rem / len) : lo;
+    for (int it = 0; it < kNewtonMaxIterations; ++it) {
+      const double f = gl5(s, lo, u) - rem;
+      if (std::abs(f) < 1e-10) break;
+      if (f > 0.0) b = u; else a = u;
+      const double speed = derivative_in_span(s, u, 1).norm();
+      double next = speed > 0.0 ? u - f / speed : 0.5 * (a + b);
+      if (!(next > a && next < b)) next = 0.5 * (a + b);
+      u = next;
+      if (b - a < 1e-14) break;
+    }
     out[count++] = eval(u);
   }
   return count;
