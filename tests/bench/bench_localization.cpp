@@ -1,7 +1,9 @@
 // The whole per-scan pipeline (features, association, pose, map update) on a 682-beam URG-04LX
 // scan, against maps of 100 .. 10 000 features. The map is a large synthetic floor of rooms (walls
 // as line features) the robot sees only a small part of, as a real building's map; the scan is
-// ray cast in a room of it. Reports median and p99 per scan (custom counters, microseconds).
+// ray cast in a room of it. Reports median and p99 per scan (custom counters, microseconds). The
+// pipeline runs with the P3DX's settings (config/splamd.toml: features, localization, map), as
+// the daemon does; localize-only with the built-in ones.
 #include <benchmark/benchmark.h>
 #include <time.h>
 
@@ -14,6 +16,7 @@
 #include <vector>
 
 #include "core/localization/localizer.hpp"
+#include "firmware_host/config/config.hpp"
 #include "hil_mocks/world/world.hpp"
 
 using namespace splam::core;
@@ -38,6 +41,17 @@ void report(benchmark::State& state, std::vector<double>& wall, std::vector<doub
   state.counters["p99_us"] = p(wall, 0.99);
   state.counters["cpu_median_us"] = p(cpu, 0.5);
   state.counters["cpu_p99_us"] = p(cpu, 0.99);
+}
+
+// The robot's configuration, read once (the laser at the base centre: the scans here are ray cast
+// from the pose itself; the mount does not change the cost).
+const splam::host::SplamConfig& robot_config() {
+  static const splam::host::SplamConfig c = [] {
+    splam::host::SplamConfig cfg = splam::host::load_config(std::string(SPLAM_SOURCE_DIR) + "/config/splamd.toml");
+    cfg.localization.T_base_laser = Pose2{};
+    return cfg;
+  }();
+  return c;
 }
 
 // One room with furniture, in the world frame, where the scans are taken.
@@ -100,11 +114,10 @@ void BM_PerScanPipeline(benchmark::State& state) {
     poses.push_back(T);
     scans.push_back(std::make_unique<LaserScan>(make_scan(world, T, rng)));
   }
-  LocalizerParams lp;
-  lp.end_weight = 0.3;  // the wall-end constraints on, as config/splamd.toml runs the P3DX
-  MapParams mp;
-  mp.capacity = std::max(20000, features + 1000);
-  Localizer loc(FeatureParams{}, lp, mp);
+  const splam::host::SplamConfig& cfg = robot_config();
+  MapParams mp = cfg.map;
+  mp.capacity = std::max(mp.capacity, features + 1000);
+  Localizer loc(cfg.features, cfg.localization, mp);
   loc.reset(poses[0]);
   fill_map(loc.mutable_map(), features, rng);
   std::normal_distribution<double> odo_noise(0.0, 0.01);
