@@ -1141,16 +1141,22 @@ void Localizer::merge_around(int slot, LocalizationResult& r) {
       // Curves (or a curve and a line): the shorter lies along the longer for most of its length.
       const int shorter = a.length_m <= b.length_m ? slot : other;
       const int longer = shorter == slot ? other : slot;
+      const double near_m = 1.5 * params_.merge_offset_m;
+      // Boxes apart by more than near_m: no probe can be near (most candidates of the query).
+      const MapFeature& sf = map_.feature(shorter);
+      const MapFeature& lf = map_.feature(longer);
+      if ((sf.bb_min.array() > lf.bb_max.array() + near_m).any() || (sf.bb_max.array() < lf.bb_min.array() - near_m).any())
+        continue;
       const std::span<const Vec2> sp = map_.polyline(shorter);
-      const double ls = map_.feature(shorter).length_m;
-      int near = 0;
-      constexpr int kProbe = 10;
-      for (int k = 0; k < kProbe; ++k) {
+      const double ls = sf.length_m;
+      int near = 0, missed = 0;
+      constexpr int kProbe = 10, kNeed = 8;
+      for (int k = 0; k < kProbe && missed <= kProbe - kNeed; ++k) {
         const Vec2 p = point_at_length(sp, ls * (k + 0.5) / kProbe);
         const FeatureClosest c = map_.closest(longer, p);
-        if (c.at_end == 0 && c.distance_m < 1.5 * params_.merge_offset_m) ++near;
+        if (c.at_end == 0 && c.distance_m < near_m) ++near; else ++missed;
       }
-      dup = near >= 8;
+      dup = near >= kNeed;
       if (dup) {
         map_.merge(longer, shorter);
         r.merged++;
