@@ -4,9 +4,9 @@
 // config/sim.toml (>= 2% of distance and 1 deg per metre, systematic plus random). The tours'
 // coverage (within 3 m of 80% of the reachable area) is checked by tests/hil_mocks/world. The
 // corridors tour (seed 1) meets the limits since the wall-end constraints and the P3DX's motion
-// noise (0.029 m / 0.42 deg; 7 of seeds 1-8 meet them, see the README). The rotunda tour is hidden
+// noise (0.031 m / 0.45 deg; 7 of seeds 1-8 meet them, see the README). The rotunda tour is hidden
 // ("[.limits]", not registered with ctest) until the localizer meets it:
-// `build/tests/test_hil_mocks_sim "[limits]"` (seed 1: 0.107 m / 1.35 deg). Until then a live
+// `build/tests/test_hil_mocks_sim "[limits]"` (seed 1: 0.116 m / 1.28 deg). Until then a live
 // guard holds what has been reached, and the same tour against a map made from the true poses
 // shows that the localizer alone is within the limits: what is left is drift in the map.
 #include <catch2/catch.hpp>
@@ -120,13 +120,18 @@ TEST_CASE("sim rotunda out-and-back tour stays within the regression guard, shor
 #ifdef SPLAM_SANITIZED
   splam::test::skip_test("the out-and-back tours are too slow under sanitizers");
 #endif
-  // Seed 1 measured: 0.107 m / 1.35 deg on the tour that looks into the two round rooms rather
-  // than circling them (seeds 1-8: 0.041 m mean, 4 within both limits). On the tour that circled
+  // Seed 1 measured: 0.116 m / 1.28 deg (degenerate_eig 8; 0.107 m / 1.35 deg with 15) on the
+  // tour that looks into the two round rooms rather than circling them (seeds 1-8: 0.046 m mean,
+  // 6 within both limits). Most of seed 1's error is the map turned 0.55 deg about the rotunda's
+  // centre on the ring's north arc, where no end is in view and the odometry's distance ran 5 cm
+  // short: shared by the rest of the run, so after the best rigid fit it is 0.039 m (seeds 1-16:
+  // 0.031 m mean, 15 of 16 within 5 cm). On the tour that circled
   // them, with the door out of view for up to 5 m and 3.6 rad of turning: 0.130 m / 1.99 deg
   // (0.114 m / 1.84 deg before the ends' honest sigmas, 0.156 m / 2.42 deg before young_by_part,
   // 0.178 m / 2.29 deg before the wall ends; before the heading calibration 0.96 m / 8.7 deg).
   const TourRun rotunda = run_config_tour("rotunda-tour");
   CHECK(rotunda.result.ate_rmse_m <= 0.14);
+  CHECK(rotunda.result.ate_aligned_rmse_m <= 0.05);
   CHECK(rotunda.result.max_heading_err_deg <= 2.0);
   CHECK(rotunda.result.prediction_only <= 20);
 }
@@ -136,7 +141,7 @@ TEST_CASE("sim rotunda tour against a map made from the true poses: the localize
   splam::test::skip_test("the out-and-back tours are too slow under sanitizers");
 #endif
   // What is left of the online run's error is the drift that mapping from estimated poses leaves
-  // in the map (seed 1: 0.107 m online). Against a drift-free map, seed 1 measured 0.007 m /
+  // in the map (seed 1: 0.116 m online). Against a drift-free map, seed 1 measured 0.007 m /
   // 0.52 deg; seeds 1-8: 0.0078 m mean, 8 of 8 within 1.5 deg (0.46-0.90 deg). On the tour that
   // circled the round rooms, 6 of 8 (the others 1.53-1.64 deg there, where only the door holds the
   // heading and the odometry carries it while the door is out of view).
