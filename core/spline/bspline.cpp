@@ -17,6 +17,23 @@ constexpr int kGlParts = 4;  // quadrature pieces per span
 constexpr int kClosestSamplesPerSpan = 8;
 constexpr int kNewtonMaxIterations = 40;
 
+/// The parameter u in [a, b] where length_from(u) = target_m: Newton on the length (its
+/// derivative is the speed |C'(u)|), bisecting whenever a step would leave the bracket.
+template <class LengthFrom, class Speed>
+double solve_length(double a, double b, double u, double target_m, const LengthFrom& length_from, const Speed& speed) {
+  for (int it = 0; it < kNewtonMaxIterations; ++it) {
+    const double f = length_from(u) - target_m;
+    if (std::abs(f) < 1e-10) break;
+    if (f > 0.0) b = u; else a = u;
+    const double v = speed(u);
+    double next = v > 0.0 ? u - f / v : 0.5 * (a + b);
+    if (!(next > a && next < b)) next = 0.5 * (a + b);
+    u = next;
+    if (b - a < 1e-14) break;
+  }
+  return u;
+}
+
 }  // namespace
 
 bool BSpline2::assign(int degree, std::span<const Vec2> control_points, std::span<const double> knots) {
@@ -191,19 +208,9 @@ double BSpline2::length_between(double u0, double u1) const {
 double BSpline2::length() const { return length_between(u_min(), u_max()); }
 
 double BSpline2::solve_length_in_span(int s, double target_m, double u_guess) const {
-  double a = knots_[s], b = knots_[s + 1];
-  double u = u_guess;
-  for (int it = 0; it < kNewtonMaxIterations; ++it) {
-    const double f = length_between(knots_[s], u) - target_m;
-    if (std::abs(f) < 1e-10) break;
-    if (f > 0.0) b = u; else a = u;
-    const double speed = derivative_in_span(s, u, 1).norm();
-    double next = speed > 0.0 ? u - f / speed : 0.5 * (a + b);
-    if (!(next > a && next < b)) next = 0.5 * (a + b);
-    u = next;
-    if (b - a < 1e-14) break;
-  }
-  return u;
+  return solve_length(
+      knots_[s], knots_[s + 1], u_guess, target_m, [&](double u) { return length_between(knots_[s], u); },
+      [&](double u) { return derivative_in_span(s, u, 1).norm(); });
 }
 
 double BSpline2::param_at_length(double s_m) const {
@@ -466,19 +473,10 @@ int BSpline2::sample_equal_arclength(double step_m, std::span<Vec2> out) const {
     const double lo = knots_[s] + q * h, hi = lo + h;
     const double len = part_len[static_cast<std::size_t>(pi)];
     const double rem = std::clamp(target - acc, 0.0, len);
-    // Newton on the part's length from its start, kept inside the bracket.
-    double a = lo, b = hi;
-    double u = len > 0.0 ? lo + h * (rem / len) : lo;
-    for (int it = 0; it < kNewtonMaxIterations; ++it) {
-      const double f = gl5(s, lo, u) - rem;
-      if (std::abs(f) < 1e-10) break;
-      if (f > 0.0) b = u; else a = u;
-      const double speed = derivative_in_span(s, u, 1).norm();
-      double next = speed > 0.0 ? u - f / speed : 0.5 * (a + b);
-      if (!(next > a && next < b)) next = 0.5 * (a + b);
-      u = next;
-      if (b - a < 1e-14) break;
-    }
+    // The part's length from its start, solved inside the part.
+    const double u = solve_length(
+        lo, hi, len > 0.0 ? lo + h * (rem / len) : lo, rem, [&](double x) { return gl5(s, lo, x); },
+        [&](double x) { return derivative_in_span(s, x, 1).norm(); });
     out[count++] = eval(u);
   }
   return count;
