@@ -141,8 +141,9 @@ TEST_CASE("sim rotunda tour against a map made from the true poses: the localize
   splam::test::skip_test("the out-and-back tours are too slow under sanitizers");
 #endif
   // What is left of the online run's error is the drift that mapping from estimated poses leaves
-  // in the map (seed 1: 0.116 m online). Against a drift-free map, seed 1 measured 0.007 m /
-  // 0.52 deg; seeds 1-8: 0.0078 m mean, 8 of 8 within 1.5 deg (0.46-0.90 deg). On the tour that
+  // in the map (seed 1: 0.116 m online). Against a drift-free map, seed 1 measured 0.008 m /
+  // 0.48 deg; seeds 1-8: 0.0085 m mean, 7 of 8 within 1.5 deg (seed 5: 2.12 deg in the hall with
+  // degenerate_eig 8; with 15, 8 of 8 at 0.46-0.90 deg). On the tour that
   // circled the round rooms, 6 of 8 (the others 1.53-1.64 deg there, where only the door holds the
   // heading and the odometry carries it while the door is out of view).
   const TourRun run = run_config_tour("rotunda-tour", true);
