@@ -190,19 +190,18 @@ double BSpline2::length_between(double u0, double u1) const {
       if (degree_ == 1) {
         total += (b - a) * derivative_in_span(s, 0.5 * (a + b), 1).norm();
       } else {
-        for (int part = 0; part < kGlParts; ++part) {
-          const double lo = a + part * (b - a) / kGlParts;
-          const double hw = 0.5 * (b - a) / kGlParts;  // half width of the part
-          const double mid = lo + hw;
-          for (int k = 0; k < 5; ++k) {
-            total += kGlWeight[k] * hw * derivative_in_span(s, mid + hw * kGlNode[k], 1).norm();
-          }
-        }
+        for (int part = 0; part < kGlParts; ++part)
+          add_part_length(s, a + part * (b - a) / kGlParts, 0.5 * (b - a) / kGlParts, total);
       }
     }
     if (knots_[s + 1] >= u1) break;
   }
   return sign * total;
+}
+
+void BSpline2::add_part_length(int s, double lo, double hw, double& total) const {
+  const double mid = lo + hw;
+  for (int k = 0; k < 5; ++k) total += kGlWeight[k] * hw * derivative_in_span(s, mid + hw * kGlNode[k], 1).norm();
 }
 
 double BSpline2::length() const { return length_between(u_min(), u_max()); }
@@ -438,9 +437,8 @@ int BSpline2::sample_equal_arclength(double step_m, std::span<Vec2> out) const {
   // a sample then costs one 5-point rule over the start of its part per Newton step, not the
   // whole span's rule again (that was a fifth of the per-scan time).
   auto gl5 = [&](int s, double lo, double hi) {
-    const double hw = 0.5 * (hi - lo), mid = lo + hw;
     double l = 0.0;
-    for (int k = 0; k < 5; ++k) l += kGlWeight[k] * hw * derivative_in_span(s, mid + hw * kGlNode[k], 1).norm();
+    add_part_length(s, lo, 0.5 * (hi - lo), l);
     return l;
   };
   std::array<double, static_cast<std::size_t>(kMaxControlPoints) * kGlParts> part_len{};

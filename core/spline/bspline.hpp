@@ -101,6 +101,9 @@ class BSpline2 {
  private:
   Vec2 derivative_in_span(int span, double u, int order) const;
   double span_length(int span) const;
+  // Adds the 5-point Gauss-Legendre arc length of [lo, lo + 2 hw] of span s to total (one part
+  // of length_between's rule; sample_equal_arclength's parts and their starts).
+  void add_part_length(int span, double lo, double hw, double& total) const;
   // The parameter in span s at which the arc length from the span's start equals target_m:
   // Newton on the length, kept inside a shrinking bracket so it never leaves the span.
   double solve_length_in_span(int span, double target_m, double u_guess) const;

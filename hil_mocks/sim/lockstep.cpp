@@ -270,7 +270,9 @@ SimResult run_tour(const World& world, const Tour& tour, const SimParams& params
   const double n = static_cast<double>(std::max<std::size_t>(res.samples.size(), 1));
   res.ate_rmse_m = std::sqrt(sq / n);
   res.odom_ate_rmse_m = std::sqrt(sq_odo / n);
-  res.ate_aligned_rmse_m = aligned_ate_rmse_m(res.samples, &res.ate_alignment_rad);
+  double alignment_rad = 0.0;
+  res.ate_aligned_rmse_m = aligned_ate_rmse_m(res.samples, &alignment_rad);
+  res.ate_alignment_deg = alignment_rad * 180.0 / std::numbers::pi;
   if (!res.samples.empty()) {
     res.final_pos_err_m = res.samples.back().pos_err_m;
     res.final_heading_err_deg = res.samples.back().heading_err_rad * 180.0 / std::numbers::pi;

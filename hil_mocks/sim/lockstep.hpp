@@ -83,7 +83,7 @@ struct SimResult {
   double distance_m = 0.0;
   double ate_rmse_m = 0.0, odom_ate_rmse_m = 0.0;
   // After the rigid motion that best aligns the estimates with the truth (aligned_ate_rmse_m).
-  double ate_aligned_rmse_m = 0.0, ate_alignment_rad = 0.0;
+  double ate_aligned_rmse_m = 0.0, ate_alignment_deg = 0.0;
   double max_pos_err_m = 0.0, max_heading_err_deg = 0.0;
   double final_pos_err_m = 0.0, final_heading_err_deg = 0.0;
   std::uint64_t prediction_only = 0;

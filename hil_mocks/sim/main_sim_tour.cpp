@@ -168,7 +168,7 @@ int main(int argc, char** argv) {
       s.extra["ate_rmse_m"] = r.ate_rmse_m;
       s.extra["odom_ate_rmse_m"] = r.odom_ate_rmse_m;
       s.extra["ate_aligned_rmse_m"] = r.ate_aligned_rmse_m;
-      s.extra["ate_alignment_deg"] = r.ate_alignment_rad * 180.0 / 3.14159265358979;
+      s.extra["ate_alignment_deg"] = r.ate_alignment_deg;
       s.extra["max_pos_err_m"] = r.max_pos_err_m;
       s.extra["max_heading_err_deg"] = r.max_heading_err_deg;
       s.extra["final_pos_err_m"] = r.final_pos_err_m;
@@ -189,7 +189,7 @@ int main(int argc, char** argv) {
                 tour_path.filename().c_str(), r.distance_m, r.samples.size(), r.ate_rmse_m, r.odom_ate_rmse_m,
                 r.max_pos_err_m, r.max_heading_err_deg, r.final_pos_err_m,
                 static_cast<unsigned long long>(r.prediction_only), r.features, r.odometry_scale, r.odometry_rotation_scale, r.odometry_rotation_per_m,
-                r.ate_aligned_rmse_m, r.ate_alignment_rad * 180.0 / 3.14159265358979, r.collided ? " COLLIDED" : "");
+                r.ate_aligned_rmse_m, r.ate_alignment_deg, r.collided ? " COLLIDED" : "");
     return r.tour_finished && !r.collided ? 0 : 1;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "sim-tour: %s\n", e.what());
