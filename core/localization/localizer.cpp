@@ -191,6 +191,23 @@ int Localizer::associated_slot(int feature_index) const {
   return -1;
 }
 
+int Localizer::matched_slots(std::span<int> slots, std::span<int> points) const {
+  const Workspace& w = *ws_;
+  const std::size_t cap = std::min(slots.size(), points.size());
+  std::size_t n = 0;
+  for (int oi = 0; oi < w.obs_count; ++oi) {
+    const Observation& o = w.obs[static_cast<std::size_t>(oi)];
+    for (int ai = 0; ai < o.assoc_count && n < cap; ++ai) {
+      const Association& a = o.assoc[static_cast<std::size_t>(ai)];
+      if (a.points <= 0) continue;
+      slots[n] = a.slot;
+      points[n] = a.points;
+      ++n;
+    }
+  }
+  return static_cast<int>(n);
+}
+
 int Localizer::record_count() const { return ws_->record_count; }
 const ScanRecord& Localizer::record(int i) const {
   const int idx = (ws_->record_head + i) % kRecordCapacity;
@@ -271,6 +288,47 @@ int Localizer::match_from(const FeatureSet& fs, const Pose2& seed, Pose2& T_est,
   prepare_observations(fs, seed, true);
   associate();
   return solve_pose(seed, T_est, H, rms, degenerate);
+}
+
+int Localizer::match_submap(std::uint64_t first_lo, std::uint64_t first_hi, const Pose2& seed, Pose2& T_out,
+                            Eigen::Matrix3d& information_out, int& degenerate) {
+  information_out.setZero();
+  T_out = seed;
+  degenerate = 3;
+  if (current_fs_ == nullptr || !initialized_) return 0;
+  // The main solve's state is kept: this is a side computation.
+  const Pose2 prior_T = prior_T_;
+  const Eigen::Matrix3d prior_info = prior_info_s_, info_s = info_s_, Pc = Pc_;
+  const int support = last_support_;
+  prior_T_ = seed;
+  prior_info_s_.setZero();
+  assoc_first_lo_ = first_lo;
+  assoc_first_hi_ = first_hi;
+  Eigen::Matrix3d H;
+  double rms = 0.0;
+  int matched = match_from(*current_fs_, seed, T_out, H, rms, degenerate);
+  const Pose2 moved = between(seed, T_out);
+  if (matched >= params_.min_matches &&
+      (std::hypot(moved.x_m, moved.y_m) >= params_.reassociate_m || std::abs(moved.th_rad) >= params_.reassociate_rad)) {
+    const Pose2 seed2 = T_out;
+    matched = match_from(*current_fs_, seed2, T_out, H, rms, degenerate);
+  }
+  const double L = params_.rotation_scale_m;
+  const Eigen::Matrix3d D = Eigen::Vector3d(1.0, 1.0, L).asDiagonal();
+  information_out = D * info_s_ * D;
+  assoc_first_lo_ = 0;
+  assoc_first_hi_ = ~std::uint64_t{0};
+  prior_T_ = prior_T;
+  prior_info_s_ = prior_info;
+  info_s_ = info_s;
+  Pc_ = Pc;
+  last_support_ = support;
+  if (!acceptable(matched, degenerate, seed, T_out)) {
+    information_out.setZero();
+    T_out = seed;
+    return 0;
+  }
+  return matched;
 }
 
 bool Localizer::acceptable(int matched, int degenerate, const Pose2& seed, const Pose2& T_est) const {
@@ -507,7 +565,7 @@ void Localizer::associate() {
     for (int ci = 0; ci < nc; ++ci) {
       const int slot = cand[static_cast<std::size_t>(ci)];
       const MapFeature& mf = am_->feature(slot);
-      if (!mf.alive) continue;
+      if (!mf.alive || mf.first_scan < assoc_first_lo_ || mf.first_scan > assoc_first_hi_) continue;
       if (mf.bb_min.x() > o.hi.x() + dmin || mf.bb_max.x() < o.lo.x() - dmin || mf.bb_min.y() > o.hi.y() + dmin ||
           mf.bb_max.y() < o.lo.y() - dmin)
         continue;

@@ -211,6 +211,20 @@ class Localizer {
   /// The map slot an observed feature (index into last_features() or the FeatureSet given) was
   /// associated with in the last scan (its primary association), or -1.
   int associated_slot(int feature_index) const;
+  /// The map slots the last scan's points were matched to (every association that holds points)
+  /// with those points; returns how many were written (at most the spans' size).
+  int matched_slots(std::span<int> slots, std::span<int> points) const;
+  /// [rt] The last scan's features matched only against the map features first seen in scans
+  /// [first_lo, first_hi] (a submap: a pose graph's edge), from `seed`, with no odometry prior.
+  /// Returns the matched points, or 0 when the match is not acceptable (too few points, wholly
+  /// degenerate, a correction beyond the bounds); T_out is the pose, information_out the scan's
+  /// information on it (map frame x, y, th; zero in the directions it leaves unconstrained).
+  /// Replaces the last scan's associations (associated_slot); the FeatureSet of the last
+  /// process_features() call must still exist.
+  int match_submap(std::uint64_t first_lo, std::uint64_t first_hi, const Pose2& seed, Pose2& T_out,
+                   Eigen::Matrix3d& information_out, int& degenerate);
+  /// Moves the current estimate (a pose graph's correction); the covariance is kept.
+  void set_pose(const Pose2& T_map_base) { T_map_base_ = T_map_base; }
   /// The last scans' records, oldest first (capacity 1024).
   int record_count() const;
   const ScanRecord& record(int i) const;
@@ -260,6 +274,8 @@ class Localizer {
 
   LocalizerParams params_;
   bool lock_rotation_ = false;  // solve_pose(): translation only
+  // associate(): only map features first seen in these scans (match_submap).
+  std::uint64_t assoc_first_lo_ = 0, assoc_first_hi_ = ~std::uint64_t{0};
   int last_support_ = 0;        // solve_pose(): points within support_m at the last iteration
   FeatureExtractor extractor_;
   FeatureMap map_;

@@ -20,6 +20,7 @@
 // Everything is allocated at construction; no member allocates afterwards. A full map (all
 // slots, curve blocks or grid nodes in use) refuses new features and counts them.
 #include <array>
+#include <cmath>
 #include <cstddef>
 #include <cstdint>
 #include <span>
@@ -172,6 +173,17 @@ class FeatureMap {
   void merge(int keep, int other);
   /// [rt] Removes a feature (its slot is reused later).
   void remove(int slot);
+  /// [rt] Moves a feature rigidly: T_new_old maps its old map-frame position to the new one (a
+  /// pose graph's correction of the node it is anchored to). Shape, moments, marks, box and
+  /// index move together; observations and ages are kept.
+  void transform(int slot, const Pose2& T_new_old);
+  /// [rt] Moves each point of a feature by its own rigid correction: correction_at(p) gives the
+  /// Pose2 that maps the old map-frame point p to its new place (a pose graph's correction of
+  /// the node that saw that part). A curve's vertices and the marks move point by point; a line
+  /// moves rigidly so that its ends go where their corrections take them (as near as a rigid
+  /// motion can).
+  template <typename CorrectionAt>
+  void deform(int slot, CorrectionAt&& correction_at);
 
   /// [rt] Slots of the features with an index cell inside [lo, hi]; each reported once. Returns
   /// how many were written to out (at most out.size()).
@@ -230,5 +242,38 @@ class FeatureMap {
   std::vector<std::uint32_t> stamp_;
   std::uint32_t query_stamp_ = 0;
 };
+
+template <typename CorrectionAt>
+void FeatureMap::deform(int slot, CorrectionAt&& correction_at) {
+  MapFeature& f = features_[static_cast<std::size_t>(slot)];
+  if (!f.alive) return;
+  if (f.kind == MapFeatureKind::kLine) {
+    const Vec2 a0 = f.ends[0], a1 = f.ends[1];
+    const Vec2 b0 = correction_at(a0).transform(a0), b1 = correction_at(a1).transform(a1);
+    const Vec2 da = a1 - a0, db = b1 - b0;
+    const double th = da.squaredNorm() > 1e-12 && db.squaredNorm() > 1e-12
+                          ? std::atan2(da.x() * db.y() - da.y() * db.x(), da.dot(db))
+                          : correction_at(a0).th_rad;
+    // The rigid motion turning by th that takes the old midpoint to the new one.
+    const Vec2 ma = 0.5 * (a0 + a1), mb = 0.5 * (b0 + b1);
+    const double c = std::cos(th), s = std::sin(th);
+    const Vec2 rma(c * ma.x() - s * ma.y(), s * ma.x() + c * ma.y());
+    transform(slot, Pose2{mb.x() - rma.x(), mb.y() - rma.y(), th});
+    return;
+  }
+  index_remove(slot);
+  if (f.block >= 0) {
+    Vec2* v = vertices(f.block);
+    for (int i = 0; i < f.vertex_count; ++i) v[i] = correction_at(v[i]).transform(v[i]);
+  }
+  for (EndMark& mk : f.marks) {
+    if (mk.weight <= 0.0) continue;
+    const Pose2 D = correction_at(mk.p);
+    mk.p = D.transform(mk.p);
+    const double c = std::cos(D.th_rad), s = std::sin(D.th_rad);
+    mk.out = Vec2(c * mk.out.x() - s * mk.out.y(), s * mk.out.x() + c * mk.out.y());
+  }
+  finish_shape(slot);
+}
 
 }  // namespace splam::core

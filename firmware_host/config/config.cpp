@@ -18,6 +18,7 @@ SplamConfig read_all(const toml::table& doc, const std::string& name) {
   read_into(root, "arcos", c.arcos);
   read_into(root, "carmen", c.carmen);
   read_into(root, "features", c.features);
+  read_into(root, "graph", c.graph);
   read_into(root, "localization", c.localization);
   read_into(root, "log", c.log);
   read_into(root, "map", c.map);

@@ -9,6 +9,7 @@
 #include <string_view>
 
 #include "core/features/feature_params.hpp"
+#include "core/localization/graph_mapper.hpp"
 #include "core/localization/localizer.hpp"
 #include "core/map/feature_map.hpp"
 #include "drivers/arcos/arcos_params.hpp"
@@ -26,6 +27,7 @@ struct SplamConfig {
   drivers::arcos::ArcosParams arcos;  // [arcos] (port/baud from [serial.arcos])
   io::CarmenSettings carmen;          // [carmen] (splam-offline's log reading)
   core::FeatureParams features;       // [features]
+  core::GraphMapperParams graph;      // [graph] (loop closure)
   core::LocalizerParams localization;  // [localization]
   rt::LogConfig log;              // [log]
   core::MapParams map;            // [map]
@@ -38,6 +40,7 @@ struct SplamConfig {
 void read_section(TableReader& t, drivers::arcos::ArcosParams& out);  // section_arcos.cpp
 void read_section(TableReader& t, io::CarmenSettings& out);  // io/section_carmen.cpp
 void read_section(TableReader& t, core::FeatureParams& out);  // section_features.cpp
+void read_section(TableReader& t, core::GraphMapperParams& out);  // section_graph.cpp
 void read_section(TableReader& t, core::LocalizerParams& out);   // section_localization.cpp
 void read_section(TableReader& t, rt::LogConfig& out);          // section_log.cpp
 void read_section(TableReader& t, core::MapParams& out);        // section_map.cpp

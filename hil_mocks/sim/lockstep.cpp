@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
 #include <numbers>
 #include <stdexcept>
 
@@ -186,13 +188,13 @@ SimResult run_tour_on_truth_map(const World& world, const Tour& tour, const SimP
   return run_tour(world, tour, fixed, *localizer, &mapper->map());
 }
 
-double aligned_ate_rmse_m(std::span<const SimSample> samples, double* rotation_rad) {
+double aligned_ate_rmse_m(std::span<const SimSample> samples, double* rotation_rad, core::Pose2 SimSample::*pose) {
   if (rotation_rad != nullptr) *rotation_rad = 0.0;
   if (samples.empty()) return 0.0;
   const double n = static_cast<double>(samples.size());
   Eigen::Vector2d me = Eigen::Vector2d::Zero(), mt = Eigen::Vector2d::Zero();
   for (const SimSample& s : samples) {
-    me += s.estimate.translation();
+    me += (s.*pose).translation();
     mt += s.truth.translation();
   }
   me /= n;
@@ -200,7 +202,7 @@ double aligned_ate_rmse_m(std::span<const SimSample> samples, double* rotation_r
   // The rotation that maximises sum t_i . R e_i (centred): atan2 of the summed cross and dot.
   double dot = 0.0, cross = 0.0;
   for (const SimSample& s : samples) {
-    const Eigen::Vector2d e = s.estimate.translation() - me, t = s.truth.translation() - mt;
+    const Eigen::Vector2d e = (s.*pose).translation() - me, t = s.truth.translation() - mt;
     dot += e.dot(t);
     cross += e.x() * t.y() - e.y() * t.x();
   }
@@ -210,7 +212,7 @@ double aligned_ate_rmse_m(std::span<const SimSample> samples, double* rotation_r
   R << c, -sn, sn, c;
   double sq = 0.0;
   for (const SimSample& s : samples)
-    sq += (R * (s.estimate.translation() - me) + mt - s.truth.translation()).squaredNorm();
+    sq += (R * ((s.*pose).translation() - me) + mt - s.truth.translation()).squaredNorm();
   if (rotation_rad != nullptr) *rotation_rad = th;
   return std::sqrt(sq / n);
 }
@@ -223,6 +225,9 @@ SimResult run_tour(const World& world, const Tour& tour, const SimParams& params
     throw std::invalid_argument("run_tour: a fixed map needs a localizer with update_map off");
   localizer.reset(tour_start(tour));
   if (fixed_map != nullptr) localizer.mutable_map() = *fixed_map;
+  core::GraphMapperParams gp = params.graph;
+  if (fixed_map != nullptr) gp.enabled = false;  // a fixed map is not corrected
+  core::GraphMapper graph(gp);
   double sq = 0.0, sq_odo = 0.0;
   res.samples.reserve(static_cast<std::size_t>(params.max_sim_s * 1e9 / static_cast<double>(params.urg.period_ns)) + 2);
   const bool finished = drive_tour(
@@ -233,6 +238,32 @@ SimResult run_tour(const World& world, const Tour& tour, const SimParams& params
         const core::LocalizationResult r = localizer.process(scan, odom);
         const auto t1 = std::chrono::steady_clock::now();
         res.allocations_in_localizer += rt::thread_allocations() - a0;
+        static const bool dbg = std::getenv("SPLAM_GRAPH_DEBUG") != nullptr;
+        const auto traj_rms = [&]() {
+          double q = 0.0;
+          for (std::size_t i = 0; i < res.samples.size() && i < graph.scan_count(); ++i)
+            q += (graph.corrected_pose(i).translation() - res.samples[i].truth.translation()).squaredNorm();
+          return std::sqrt(q / std::max<double>(1.0, static_cast<double>(res.samples.size())));
+        };
+        const double rms0 = dbg ? traj_rms() : 0.0;
+        const core::GraphStep gs = graph.after_scan(localizer, r);
+        if (dbg && gs.node >= 0) {
+          const core::PoseGraph& G = graph.graph();
+          for (int ei = G.edge_count() - gs.edges; ei < G.edge_count(); ++ei) {
+            const core::PoseGraphEdge& e = G.edge(ei);
+            const std::size_t sa = graph.node_scan(e.from) - 1, sb = graph.node_scan(e.to) - 1;
+            const Pose2 tb = sb < res.samples.size() ? truth : truth;
+            const Pose2 ta = res.samples[sa].truth;
+            const Pose2 zt = core::between(ta, tb);
+            const Pose2 dz = core::between(zt, e.Z_from_to);
+            std::fprintf(stderr, "edge %d->%d chi2 %.1f Zerr %.4f %.4f %.3fdeg info %.0f %.0f %.0f\n", e.from, e.to, G.chi2(e), dz.x_m, dz.y_m, dz.th_rad*57.3, e.information(0,0), e.information(1,1), e.information(2,2));
+          }
+        }
+        if (gs.optimized && std::getenv("SPLAM_GRAPH_DEBUG"))
+          std::fprintf(stderr, "opt scan %zu node %d edges %d loops %d corr %.4f m %.3f deg moved %d truth err before %.4f chi2 %.1f -> %.1f edges %d after %.4f traj %.4f -> %.4f\n",
+                       res.samples.size(), gs.node, gs.edges, gs.loop_edges, gs.correction_m, gs.correction_rad * 57.2958,
+                       gs.moved_features, (r.T_map_base.translation() - truth.translation()).norm(), gs.chi2_before, gs.chi2_after, graph.graph().edge_count(),
+                       (localizer.pose().translation() - truth.translation()).norm(), rms0, traj_rms());
         SimSample s;
         s.t_s = static_cast<double>(scan.stamp_ns) * 1e-9;
         s.truth = truth;
@@ -261,17 +292,32 @@ SimResult run_tour(const World& world, const Tour& tour, const SimParams& params
         if (r.status == core::LocStatus::kPredictionOnly) ++res.prediction_only;
         sq += s.pos_err_m * s.pos_err_m;
         sq_odo += s.odom_pos_err_m * s.odom_pos_err_m;
-        res.max_pos_err_m = std::max(res.max_pos_err_m, s.pos_err_m);
-        res.max_heading_err_deg = std::max(res.max_heading_err_deg, s.heading_err_rad * 180.0 / std::numbers::pi);
+        res.online_max_heading_err_deg =
+            std::max(res.online_max_heading_err_deg, s.heading_err_rad * 180.0 / std::numbers::pi);
         res.samples.push_back(s);
         res.distance_m = distance_m;
       });
   res.tour_finished = finished;
   const double n = static_cast<double>(std::max<std::size_t>(res.samples.size(), 1));
-  res.ate_rmse_m = std::sqrt(sq / n);
+  res.online_ate_rmse_m = std::sqrt(sq / n);
+  // The trajectory as the graph places it now (the online estimates where it is off).
+  double sq_c = 0.0;
+  for (std::size_t i = 0; i < res.samples.size(); ++i) {
+    SimSample& s = res.samples[i];
+    s.corrected = i < graph.scan_count() ? graph.corrected_pose(i) : s.estimate;
+    s.pos_err_m = (s.corrected.translation() - s.truth.translation()).norm();
+    s.heading_err_rad = std::abs(core::wrap_angle(s.corrected.th_rad - s.truth.th_rad));
+    sq_c += s.pos_err_m * s.pos_err_m;
+    res.max_pos_err_m = std::max(res.max_pos_err_m, s.pos_err_m);
+    res.max_heading_err_deg = std::max(res.max_heading_err_deg, s.heading_err_rad * 180.0 / std::numbers::pi);
+  }
+  res.ate_rmse_m = std::sqrt(sq_c / n);
+  res.loop_edges = graph.loop_edges();
+  res.optimizations = graph.optimizations();
+  res.graph_nodes = graph.graph().node_count();
   res.odom_ate_rmse_m = std::sqrt(sq_odo / n);
   double alignment_rad = 0.0;
-  res.ate_aligned_rmse_m = aligned_ate_rmse_m(res.samples, &alignment_rad);
+  res.ate_aligned_rmse_m = aligned_ate_rmse_m(res.samples, &alignment_rad, &SimSample::corrected);
   res.ate_alignment_deg = alignment_rad * 180.0 / std::numbers::pi;
   if (!res.samples.empty()) {
     res.final_pos_err_m = res.samples.back().pos_err_m;

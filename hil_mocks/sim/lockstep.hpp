@@ -14,6 +14,7 @@
 
 #include "core/features/feature_params.hpp"
 #include "core/geometry/pose2.hpp"
+#include "core/localization/graph_mapper.hpp"
 #include "core/localization/localizer.hpp"
 #include "core/map/feature_map.hpp"
 #include "core/scan/laser_scan.hpp"
@@ -51,6 +52,7 @@ struct SimParams {
   core::FeatureParams features;
   core::LocalizerParams localizer;
   core::MapParams map;
+  core::GraphMapperParams graph;  // loop closure (off unless enabled)
   std::int64_t physics_step_ns = 10'000'000;
   std::uint32_t seed = 1;
   double max_sim_s = 7200.0;  // stop even if the tour is not finished
@@ -59,7 +61,8 @@ struct SimParams {
 /// One scan's figures.
 struct SimSample {
   double t_s = 0.0;
-  core::Pose2 truth, odom, estimate;
+  core::Pose2 truth, odom, estimate;  // estimate: as the localizer gave it at this scan
+  core::Pose2 corrected;              // the estimate as the pose graph places it at the end
   double distance_m = 0.0;  // travelled (truth) so far
   double pos_err_m = 0.0, heading_err_rad = 0.0;
   double odom_pos_err_m = 0.0;
@@ -81,13 +84,18 @@ struct SimResult {
   bool tour_finished = false;
   bool collided = false;
   double distance_m = 0.0;
+  // Of the trajectory as the pose graph places it at the end (the online estimates without loop
+  // closure), and of the online estimates (each as given at its scan).
   double ate_rmse_m = 0.0, odom_ate_rmse_m = 0.0;
+  double online_ate_rmse_m = 0.0, online_max_heading_err_deg = 0.0;
   // After the rigid motion that best aligns the estimates with the truth (aligned_ate_rmse_m).
   double ate_aligned_rmse_m = 0.0, ate_alignment_deg = 0.0;
   double max_pos_err_m = 0.0, max_heading_err_deg = 0.0;
   double final_pos_err_m = 0.0, final_heading_err_deg = 0.0;
   std::uint64_t prediction_only = 0;
   std::uint64_t allocations_in_localizer = 0;  // heap allocations inside process() calls
+  std::uint64_t loop_edges = 0, optimizations = 0;  // the pose graph's
+  int graph_nodes = 0;
   int features = 0;
   double odometry_scale = 1.0;  // the localizer's learnt distance scale at the end
   double odometry_rotation_scale = 1.0, odometry_rotation_per_m = 0.0;  // and rotation correction
@@ -154,7 +162,8 @@ std::unique_ptr<core::Localizer> make_localizer(const SimParams& params);
 /// ATE needs no alignment here (the estimate starts at the true pose); this one leaves out an
 /// error shared by the whole run, such as the map turned about a point. rotation_rad (optional)
 /// receives the alignment's rotation.
-double aligned_ate_rmse_m(std::span<const SimSample> samples, double* rotation_rad = nullptr);
+double aligned_ate_rmse_m(std::span<const SimSample> samples, double* rotation_rad = nullptr,
+                          core::Pose2 SimSample::*pose = &SimSample::estimate);
 
 /// Runs the tour in lockstep: physics every physics_step_ns, a scan and a localizer step every
 /// urg.period_ns. The robot starts on the first waypoint facing the second; the localizer is reset

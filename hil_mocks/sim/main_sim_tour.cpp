@@ -84,6 +84,7 @@ int main(int argc, char** argv) {
     const fs::path config_file = config_arg.empty() ? host::config_path("sim.toml") : fs::path(config_arg);
     const host::SplamConfig config = host::load_config(config_file);
     hil::sim::SimParams params = hil::sim::sim_params(config.sim, config.features, config.localization, config.map, seed);
+    params.graph = config.graph;
     if (stop_at_s > 0.0) params.max_sim_s = stop_at_s;
     std::unique_ptr<core::Localizer> loc;
     hil::sim::SimResult r;
@@ -131,17 +132,17 @@ int main(int argc, char** argv) {
       for (const auto& s : r.samples) {
         host::io::TrajectoryRow row;
         row.t_s = s.t_s;
-        row.est = s.estimate;
+        row.est = s.corrected;  // as the pose graph places it (the online estimate without one)
         row.odo = s.odom;
         row.has_truth = true;
         row.truth = s.truth;
         row.matched = s.matched;
         row.quality = s.quality;
         rows.push_back(row);
-        layers.estimated_path.push_back(s.estimate.translation());
+        layers.estimated_path.push_back(s.corrected.translation());
         layers.odometry_path.push_back(s.odom.translation());
         layers.true_path.push_back(s.truth.translation());
-        est.push_back(s.estimate);
+        est.push_back(s.corrected);
         latency.push_back(s.latency_us);
         coverage.add_scan(world, s.truth, g.angle_min_rad, g.angle_step_rad, params.urg.beams, params.urg.range_max_m);
       }
@@ -169,6 +170,10 @@ int main(int argc, char** argv) {
       s.extra["odom_ate_rmse_m"] = r.odom_ate_rmse_m;
       s.extra["ate_aligned_rmse_m"] = r.ate_aligned_rmse_m;
       s.extra["ate_alignment_deg"] = r.ate_alignment_deg;
+      s.extra["online_ate_rmse_m"] = r.online_ate_rmse_m;
+      s.extra["online_max_heading_err_deg"] = r.online_max_heading_err_deg;
+      s.extra["loop_edges"] = r.loop_edges;
+      s.extra["loop_optimizations"] = r.optimizations;
       s.extra["max_pos_err_m"] = r.max_pos_err_m;
       s.extra["max_heading_err_deg"] = r.max_heading_err_deg;
       s.extra["final_pos_err_m"] = r.final_pos_err_m;
@@ -185,11 +190,13 @@ int main(int argc, char** argv) {
       if (!host::io::write_summary_json(out / "summary.json", s, err)) throw std::runtime_error(err);
     }
     std::printf("%s: distance_m %.1f scans %zu ate_rmse_m %.4f odom_ate_rmse_m %.3f max_pos_err_m %.3f "
-                "max_heading_err_deg %.2f final_pos_err_m %.3f prediction_only %llu features %d odometry_scale %.4f rotation_scale %.4f rotation_per_m %.4f ate_aligned_rmse_m %.4f ate_alignment_deg %.3f%s\n",
+                "max_heading_err_deg %.2f final_pos_err_m %.3f prediction_only %llu features %d odometry_scale %.4f rotation_scale %.4f rotation_per_m %.4f ate_aligned_rmse_m %.4f ate_alignment_deg %.3f online_ate_rmse_m %.4f online_max_heading_err_deg %.2f loop_edges %llu loop_optimizations %llu%s\n",
                 tour_path.filename().c_str(), r.distance_m, r.samples.size(), r.ate_rmse_m, r.odom_ate_rmse_m,
                 r.max_pos_err_m, r.max_heading_err_deg, r.final_pos_err_m,
                 static_cast<unsigned long long>(r.prediction_only), r.features, r.odometry_scale, r.odometry_rotation_scale, r.odometry_rotation_per_m,
-                r.ate_aligned_rmse_m, r.ate_alignment_deg, r.collided ? " COLLIDED" : "");
+                r.ate_aligned_rmse_m, r.ate_alignment_deg, r.online_ate_rmse_m, r.online_max_heading_err_deg,
+                static_cast<unsigned long long>(r.loop_edges), static_cast<unsigned long long>(r.optimizations),
+                r.collided ? " COLLIDED" : "");
     return r.tour_finished && !r.collided ? 0 : 1;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "sim-tour: %s\n", e.what());

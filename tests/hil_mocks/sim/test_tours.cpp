@@ -36,7 +36,9 @@ struct TourRun {
 /// The simulated robot of config/sim.toml: its odometry error and its localizer settings.
 SimParams sim_toml_params() {
   const auto config = splam::host::load_config(splam::test::source_dir() / "config" / "sim.toml");
-  return sim_params(config.sim, config.features, config.localization, config.map);
+  SimParams p = sim_params(config.sim, config.features, config.localization, config.map);
+  p.graph = config.graph;
+  return p;
 }
 
 /// map_from_truth: localize against a map made from the true poses (the localizer's error alone).

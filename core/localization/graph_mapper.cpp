@@ -1,0 +1,234 @@
+#include "core/localization/graph_mapper.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+namespace splam::core {
+
+namespace {
+constexpr std::size_t kMaxMatchedSlots = 1024;
+constexpr std::size_t kMaxSubmapsPerScan = 64;
+}  // namespace
+
+GraphMapper::GraphMapper(const GraphMapperParams& params)
+    : params_(params), graph_(params.node_capacity, params.edge_capacity) {
+  submaps_.reserve(static_cast<std::size_t>(std::max(params_.submap_capacity, 1)));
+  trajectory_.reserve(static_cast<std::size_t>(std::max(params_.trajectory_capacity, 0)));
+  before_.reserve(static_cast<std::size_t>(std::max(params_.node_capacity, 1)));
+  correction_.reserve(static_cast<std::size_t>(std::max(params_.node_capacity, 1)));
+  node_scan_.reserve(static_cast<std::size_t>(std::max(params_.node_capacity, 1)));
+  slots_.resize(kMaxMatchedSlots);
+  points_.resize(kMaxMatchedSlots);
+  submap_points_.resize(kMaxSubmapsPerScan);
+  submap_ids_.resize(kMaxSubmapsPerScan);
+}
+
+void GraphMapper::reset() {
+  graph_.clear();
+  submaps_.clear();
+  node_scan_.clear();
+  trajectory_.clear();
+  loop_edges_ = optimizations_ = refused_ = 0;
+}
+
+Pose2 GraphMapper::corrected_pose(std::size_t i) const {
+  const ScanPose& s = trajectory_[i];
+  if (graph_.node_count() == 0) return s.T_node_base;
+  return graph_.pose(s.node) * s.T_node_base;
+}
+
+int GraphMapper::node_of_scan(std::uint64_t scan) const {
+  const auto it = std::upper_bound(node_scan_.begin(), node_scan_.end(), scan);
+  return std::max(0, static_cast<int>(it - node_scan_.begin()) - 1);
+}
+
+int GraphMapper::submap_of(std::uint64_t first_scan) const {
+  const auto it = std::upper_bound(submaps_.begin(), submaps_.end(), first_scan,
+                                   [](std::uint64_t s, const Submap& m) { return s < m.first_scan; });
+  return std::max(0, static_cast<int>(it - submaps_.begin()) - 1);
+}
+
+Eigen::Matrix3d GraphMapper::motion_information(const Pose2& d) const {
+  const double dist = std::hypot(d.x_m, d.y_m);
+  const double st = params_.motion_sigma_floor_m + params_.motion_sigma_m_per_sqrt_m * std::sqrt(dist);
+  const double sr = params_.motion_sigma_floor_rad + params_.motion_sigma_rad_per_sqrt_m * std::sqrt(dist) +
+                    params_.motion_sigma_rad_per_rad * std::abs(d.th_rad);
+  return Eigen::Vector3d(1.0 / (st * st), 1.0 / (st * st), 1.0 / (sr * sr)).asDiagonal();
+}
+
+GraphStep GraphMapper::after_scan(Localizer& loc, const LocalizationResult& r) {
+  GraphStep step;
+  const Pose2 T = r.T_map_base;
+  const auto keep = [&](int node, const Pose2& T_node_base) {
+    if (trajectory_.size() < trajectory_.capacity()) trajectory_.push_back({node, T_node_base});
+    else ++refused_;
+  };
+  if (!params_.enabled) {
+    keep(0, T);  // no graph: the pose as estimated
+    return step;
+  }
+  if (graph_.node_count() == 0) {
+    const int n0 = graph_.add_node(T);
+    node_scan_.push_back(loc.scans());
+    submaps_.push_back({n0, 0});
+    keep(n0, Pose2{});
+    step.node = n0;
+    return step;
+  }
+  const int last = graph_.node_count() - 1;
+  const Pose2 d = between(graph_.pose(last), T);
+  if (std::hypot(d.x_m, d.y_m) < params_.node_spacing_m && std::abs(d.th_rad) < params_.node_spacing_rad) {
+    keep(last, d);
+    return step;
+  }
+  const int k = graph_.add_node(T);
+  if (k < 0) {
+    keep(last, d);
+    return step;
+  }
+  step.node = k;
+  node_scan_.push_back(loc.scans());
+  Eigen::Matrix3d W_motion = motion_information(d);
+  if (params_.motion_from_covariance) {
+    const Eigen::Matrix3d F = Eigen::Vector3d(params_.covariance_floor_m * params_.covariance_floor_m,
+                                              params_.covariance_floor_m * params_.covariance_floor_m,
+                                              params_.covariance_floor_rad * params_.covariance_floor_rad)
+                                  .asDiagonal();
+    Eigen::Matrix3d M = Eigen::Matrix3d::Identity();  // map frame to the edge's (node k's) frame
+    const double c = std::cos(T.th_rad), sn = std::sin(T.th_rad);
+    M(0, 0) = c; M(0, 1) = -sn; M(1, 0) = sn; M(1, 1) = c;
+    const Eigen::Matrix3d P = r.covariance + F;
+    W_motion += M.transpose() * P.inverse() * M;
+  }
+  graph_.add_edge(last, k, d, W_motion);
+  if (k - submaps_.back().anchor >= params_.submap_nodes) {
+    if (submaps_.size() < submaps_.capacity()) submaps_.push_back({k, loc.scans()});
+    else ++refused_;
+  }
+  keep(k, Pose2{});
+
+  // The submaps this scan was matched to, by points.
+  const int n = loc.matched_slots(slots_, points_);
+  int ns = 0;
+  for (int i = 0; i < n; ++i) {
+    const MapFeature& f = loc.map().feature(slots_[static_cast<std::size_t>(i)]);
+    if (!f.alive) continue;
+    const int s = submap_of(f.first_scan);
+    int j = 0;
+    while (j < ns && submap_ids_[static_cast<std::size_t>(j)] != s) ++j;
+    if (j == ns) {
+      if (ns >= static_cast<int>(kMaxSubmapsPerScan)) continue;
+      submap_ids_[static_cast<std::size_t>(ns)] = s;
+      submap_points_[static_cast<std::size_t>(ns)] = 0;
+      ++ns;
+    }
+    submap_points_[static_cast<std::size_t>(j)] += points_[static_cast<std::size_t>(i)];
+  }
+  const int current = static_cast<int>(submaps_.size()) - 1;
+  bool loop_disagrees = false;
+  for (int e = 0; e < params_.max_submap_edges && ns > 0; ++e) {
+    int best = 0;
+    for (int j = 1; j < ns; ++j)
+      if (submap_points_[static_cast<std::size_t>(j)] > submap_points_[static_cast<std::size_t>(best)]) best = j;
+    const int s = submap_ids_[static_cast<std::size_t>(best)];
+    submap_ids_[static_cast<std::size_t>(best)] = submap_ids_[static_cast<std::size_t>(ns - 1)];
+    submap_points_[static_cast<std::size_t>(best)] = submap_points_[static_cast<std::size_t>(ns - 1)];
+    --ns;
+    const Submap& sm = submaps_[static_cast<std::size_t>(s)];
+    if (sm.anchor == k) continue;
+    const std::uint64_t hi =
+        s + 1 < static_cast<int>(submaps_.size()) ? submaps_[static_cast<std::size_t>(s) + 1].first_scan - 1 : ~std::uint64_t{0};
+    Pose2 T_s;
+    Eigen::Matrix3d info;
+    int degenerate = 3;
+    if (loc.match_submap(sm.first_scan, hi, T, T_s, info, degenerate) == 0) continue;
+    const Pose2 moved = between(T, T_s);
+    if (std::hypot(moved.x_m, moved.y_m) > params_.max_match_correction_m ||
+        std::abs(moved.th_rad) > params_.max_match_correction_rad)
+      continue;
+    // The scan's information is on the pose in the map frame; the edge's error is in the
+    // measurement's frame (turned by the node's heading).
+    Eigen::Matrix3d M = Eigen::Matrix3d::Identity();
+    const double c = std::cos(T_s.th_rad), sn = std::sin(T_s.th_rad);
+    M(0, 0) = c; M(0, 1) = -sn; M(1, 0) = sn; M(1, 1) = c;
+    const Eigen::Matrix3d I_scan = params_.submap_information_scale * (M.transpose() * info * M);
+    // (I^-1 + S)^-1 written so that a singular I (an unconstrained direction) stays singular.
+    const Eigen::Matrix3d S = Eigen::Vector3d(params_.submap_sigma_m * params_.submap_sigma_m,
+                                              params_.submap_sigma_m * params_.submap_sigma_m,
+                                              params_.submap_sigma_rad * params_.submap_sigma_rad)
+                                  .asDiagonal();
+    Eigen::Matrix3d W = I_scan * (Eigen::Matrix3d::Identity() + S * I_scan).inverse();
+    W = 0.5 * (W + W.transpose());
+    // The edge hangs from the submap's node nearest to the match: the one that saw that part of
+    // the submap (a submap is not rigid over its length).
+    const int end = s + 1 < static_cast<int>(submaps_.size()) ? submaps_[static_cast<std::size_t>(s) + 1].anchor : k;
+    int from = sm.anchor;
+    double best_d2 = std::numeric_limits<double>::infinity();
+    for (int j = sm.anchor; j < end; ++j) {
+      const double d2 = (graph_.pose(j).translation() - T_s.translation()).squaredNorm();
+      if (d2 < best_d2) {
+        best_d2 = d2;
+        from = j;
+      }
+    }
+    if (!graph_.add_edge(from, k, between(graph_.pose(from), T_s), W)) continue;
+    ++step.edges;
+    if (s <= current - params_.loop_submap_gap) {
+      ++step.loop_edges;
+      ++loop_edges_;
+      const Pose2 dd = between(T, T_s);
+      if (std::hypot(dd.x_m, dd.y_m) > params_.loop_trigger_m || std::abs(dd.th_rad) > params_.loop_trigger_rad)
+        loop_disagrees = true;
+    }
+  }
+  if (loop_disagrees) optimize(loc, k, step);
+  return step;
+}
+
+void GraphMapper::optimize(Localizer& loc, int node, GraphStep& step) {
+  before_.clear();
+  for (int i = 0; i < graph_.node_count(); ++i) before_.push_back(graph_.pose(i));
+  const PoseGraphStats st = graph_.optimize(params_.iterations);
+  if (!st.solved) return;
+  ++optimizations_;
+  step.optimized = true;
+  step.chi2_before = st.chi2_before;
+  step.chi2_after = st.chi2_after;
+  correction_.clear();
+  for (int i = 0; i < graph_.node_count(); ++i)
+    correction_.push_back(graph_.pose(i) * before_[static_cast<std::size_t>(i)].inverse());
+  // Every part of a feature moves with the node nearest to it among those that made or saw the
+  // feature (its first to its last scan): the node its part was placed from.
+  FeatureMap& map = loc.mutable_map();
+  for (int slot = 0; slot < map.slot_count(); ++slot) {
+    const MapFeature& f = map.feature(slot);
+    if (!f.alive) continue;
+    const int lo = node_of_scan(f.first_scan), hi = node_of_scan(f.last_scan);
+    bool moves = false;
+    for (int n = lo; n <= hi && !moves; ++n) {
+      const Pose2& D = correction_[static_cast<std::size_t>(n)];
+      moves = std::hypot(D.x_m, D.y_m) > 1e-5 || std::abs(D.th_rad) > 1e-6;
+    }
+    if (!moves) continue;
+    map.deform(slot, [&](const Vec2& p) -> Pose2 {
+      int best = lo;
+      double best_d2 = std::numeric_limits<double>::infinity();
+      for (int n = lo; n <= hi; ++n) {
+        const double d2 = (before_[static_cast<std::size_t>(n)].translation() - p).squaredNorm();
+        if (d2 < best_d2) {
+          best_d2 = d2;
+          best = n;
+        }
+      }
+      return correction_[static_cast<std::size_t>(best)];
+    });
+    ++step.moved_features;
+  }
+  const Pose2 D = between(before_[static_cast<std::size_t>(node)], graph_.pose(node));
+  step.correction_m = std::hypot(D.x_m, D.y_m);
+  step.correction_rad = std::abs(D.th_rad);
+  loc.set_pose(graph_.pose(node) * between(before_[static_cast<std::size_t>(node)], loc.pose()));
+}
+
+}  // namespace splam::core

@@ -1,0 +1,127 @@
+#pragma once
+// Loop closure for the feature map: a pose graph beside the Localizer.
+//
+// Every node_spacing_m of travel the current estimate becomes a node. Consecutive nodes are
+// joined by the estimate's own motion (an edge as loose as odometry). The map is cut into
+// submaps: the features first seen while submap_nodes consecutive nodes were made, anchored to
+// the first of them. At each new node the scan is matched again against each submap it was
+// matched to, alone (Localizer::match_submap, no odometry prior), and each match is an edge from
+// that submap's anchor to the node, with the scan's information (none in the directions the
+// submap leaves unconstrained). A match against a submap made long before (loop_submap_gap
+// submaps back or more) that disagrees with the estimate closes a loop: the graph is optimized,
+// every feature moves with its anchor's correction, and the Localizer's pose with the newest
+// node's. Past scans' poses are kept relative to their node, so the whole trajectory follows.
+//
+// This closes the loops the Localizer's own association reaches (the drift within its gates);
+// a global matcher for larger ones (and kidnapping) is for later. Nodes, edges, submaps and
+// the trajectory are stored in fixed capacity; the optimization allocates (sparse Cholesky) and
+// runs only on a loop's event.
+#include <Eigen/Core>
+#include <Eigen/LU>
+#include <cstdint>
+#include <vector>
+
+#include "core/geometry/pose2.hpp"
+#include "core/localization/localizer.hpp"
+#include "core/map/pose_graph.hpp"
+
+namespace splam::core {
+
+struct GraphMapperParams {
+  bool enabled = false;
+  double node_spacing_m = 0.5;      // a node every this much travel ...
+  double node_spacing_rad = 0.35;   // ... or this much turn
+  int submap_nodes = 8;             // nodes per submap
+  int max_submap_edges = 3;         // submaps a node is matched against (those holding most points)
+  int loop_submap_gap = 3;          // a submap this many before the current one closes a loop
+  double loop_trigger_m = 0.01;     // ... when its match disagrees with the estimate by this
+  double loop_trigger_rad = 0.002;  // ... or this
+  // The edge between consecutive nodes (the estimate's own motion): its standard deviations.
+  double motion_sigma_m_per_sqrt_m = 0.02;
+  double motion_sigma_rad_per_sqrt_m = 0.01;
+  double motion_sigma_rad_per_rad = 0.02;
+  double motion_sigma_floor_m = 0.002;
+  double motion_sigma_floor_rad = 0.002;
+  // ... tightened by the Localizer's own covariance at the newer node plus this (the estimate is
+  // locally precise wherever the scans constrain it: only its unconstrained directions are loose).
+  bool motion_from_covariance = true;
+  double covariance_floor_m = 0.005;
+  double covariance_floor_rad = 0.002;
+  double submap_information_scale = 1.0;  // a submap edge's information: the scan's times this
+  // ... and the submap's own error relative to the node the edge hangs from (the scan's
+  // information assumes an exact map): standard deviations added to the scan's.
+  double submap_sigma_m = 0.02;
+  double submap_sigma_rad = 0.005;
+  // A submap match that moves the pose further than this from the estimate is a wrong match:
+  // drift this large is for a global matcher.
+  double max_match_correction_m = 0.2;
+  double max_match_correction_rad = 0.05;
+  int iterations = 10;              // Gauss-Newton iterations per optimization
+  int node_capacity = 20000;
+  int edge_capacity = 100000;
+  int submap_capacity = 4000;
+  int trajectory_capacity = 200000;  // scans whose corrected pose is kept
+};
+
+struct GraphStep {
+  int node = -1;         // node made at this scan, or -1
+  int edges = 0;         // submap edges added
+  int loop_edges = 0;    // ... of which close a loop
+  bool optimized = false;
+  double correction_m = 0.0, correction_rad = 0.0;  // of the current pose by the optimization
+  int moved_features = 0;
+  double chi2_before = 0.0, chi2_after = 0.0;
+};
+
+class GraphMapper {
+ public:
+  explicit GraphMapper(const GraphMapperParams& params = {});
+
+  const GraphMapperParams& params() const { return params_; }
+  void reset();
+
+  /// After each Localizer::process*() call, before the next: the node, edges and, on a loop,
+  /// the optimization (features moved in loc's map, loc's pose corrected). Does nothing when
+  /// disabled but keep the trajectory.
+  GraphStep after_scan(Localizer& loc, const LocalizationResult& r);
+
+  /// Scans given to after_scan (those beyond trajectory_capacity are not kept).
+  std::size_t scan_count() const { return trajectory_.size(); }
+  /// The i-th scan's pose as the graph now places it.
+  Pose2 corrected_pose(std::size_t i) const;
+
+  const PoseGraph& graph() const { return graph_; }
+  /// The Localizer's scan count when node n was made.
+  std::uint64_t node_scan(int n) const { return node_scan_[static_cast<std::size_t>(n)]; }
+  int submap_count() const { return static_cast<int>(submaps_.size()); }
+  std::uint64_t loop_edges() const { return loop_edges_; }
+  std::uint64_t optimizations() const { return optimizations_; }
+  std::uint64_t refused() const { return refused_ + graph_.refused(); }
+
+ private:
+  struct Submap {
+    int anchor = 0;             // node
+    std::uint64_t first_scan = 0;  // features first seen from this scan on (to the next submap's)
+  };
+  struct ScanPose {
+    int node = 0;
+    Pose2 T_node_base{};
+  };
+  int submap_of(std::uint64_t first_scan) const;
+  Eigen::Matrix3d motion_information(const Pose2& d) const;
+  void optimize(Localizer& loc, int node, GraphStep& step);
+
+  GraphMapperParams params_;
+  PoseGraph graph_;
+  std::vector<Submap> submaps_;
+  std::vector<ScanPose> trajectory_;
+  /// The node a scan's pose hangs from (the last made at or before it).
+  int node_of_scan(std::uint64_t scan) const;
+  std::vector<std::uint64_t> node_scan_;  // the Localizer's scan count when each node was made
+  std::vector<Pose2> before_;  // node poses before an optimization
+  std::vector<Pose2> correction_;  // and each node's correction by it (new * inverse(old))
+  std::vector<int> slots_, points_, submap_points_, submap_ids_;
+  std::uint64_t loop_edges_ = 0, optimizations_ = 0, refused_ = 0;
+};
+
+}  // namespace splam::core
