@@ -143,6 +143,7 @@ int main(int argc, char** argv) {
       opt.features = cfg.features;
       opt.localizer = cfg.localization;
       opt.map = cfg.map;
+      opt.graph = cfg.graph;
       opt.config_source = config_file.string();
     } catch (const ConfigError& e) {
       std::fprintf(stderr, "splam-offline: %s\n", e.what());

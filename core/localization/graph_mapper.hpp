@@ -44,9 +44,12 @@ struct GraphMapperParams {
   double motion_sigma_floor_rad = 0.002;
   // ... tightened by the Localizer's own covariance at the newer node plus this (the estimate is
   // locally precise wherever the scans constrain it: only its unconstrained directions are loose).
+  // Rotunda seeds 1-8: 0.041 m mean ATE RMSE with 3 mm / 1 mrad, 0.043 m with 5 mm / 2 mrad,
+  // 0.060 m with the motion model alone (the graph then bends the precise local chain to fit
+  // the submap matches' few-centimetre errors).
   bool motion_from_covariance = true;
-  double covariance_floor_m = 0.005;
-  double covariance_floor_rad = 0.002;
+  double covariance_floor_m = 0.003;
+  double covariance_floor_rad = 0.001;
   double submap_information_scale = 1.0;  // a submap edge's information: the scan's times this
   // ... and the submap's own error relative to the node the edge hangs from (the scan's
   // information assumes an exact map): standard deviations added to the scan's.

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <numbers>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -82,8 +83,13 @@ bool run_offline(const OfflineOptions& opt, OfflineResult& res) {
   std::unique_ptr<core::Localizer> loc;
   core::LocalizerParams lp = opt.localizer;
 
+  core::GraphMapperParams gp = opt.graph;
+  if (res.known_poses) gp.enabled = false;  // given poses are not corrected
+  core::GraphMapper graph(gp);
   std::vector<io::TrajectoryRow> rows;
   std::vector<io::ClfPoseEdit> edits;
+  std::vector<int> edit_of_scan;  // index into edits, or -1 (a ROBOTLASER1 line)
+  edit_of_scan.reserve(1 << 16);
   std::vector<double> latency_us;
   rows.reserve(1 << 16);
   edits.reserve(1 << 16);
@@ -150,6 +156,13 @@ bool run_offline(const OfflineOptions& opt, OfflineResult& res) {
         res.known_poses ? loc->process_known_pose(rec->scan, given) : loc->process(rec->scan, odo_used);
     const auto t1 = std::chrono::steady_clock::now();
     allocations += rt::total_allocations() - a0;
+    const core::GraphStep gs = graph.after_scan(*loc, r);
+    if (gs.optimized && gs.correction_m > 0.05) {
+      char buf[160];
+      std::snprintf(buf, sizeof buf, "loop closed: the pose corrected by %.3f m and %.2f deg, %d features moved",
+                    gs.correction_m, gs.correction_rad * 180.0 / std::numbers::pi, gs.moved_features);
+      note(t, buf);
+    }
     if (learn_latency && !res.known_poses)
       latency.add(rec->ipc_timestamp.ns, r.T_map_base.th_rad, r.status == core::LocStatus::kLocalized, odometry);
     latency_us.push_back(std::chrono::duration<double, std::micro>(t1 - t0).count());
@@ -168,6 +181,7 @@ bool run_offline(const OfflineOptions& opt, OfflineResult& res) {
     row.quality = r.quality;
     rows.push_back(row);
     res.estimate.push_back({t, r.T_map_base});
+    edit_of_scan.push_back(rec->kind == io::CarmenKind::kFlaser ? static_cast<int>(edits.size()) : -1);
     if (rec->kind == io::CarmenKind::kFlaser)
       edits.push_back({rec->line_offset, rec->pose_fields_begin, rec->pose_fields_end, r.T_map_base});
 
@@ -196,6 +210,15 @@ bool run_offline(const OfflineOptions& opt, OfflineResult& res) {
       std::fflush(stderr);
     }
     if (opt.max_scans > 0 && scans >= opt.max_scans) break;
+  }
+  // The trajectory as the pose graph places it at the end (loop closure moves past poses).
+  if (gp.enabled) {
+    for (std::size_t i = 0; i < rows.size() && i < graph.scan_count(); ++i) {
+      const Pose2 T = graph.corrected_pose(i);
+      rows[i].est = T;
+      res.estimate[i].pose = T;
+      if (edit_of_scan[i] >= 0) edits[static_cast<std::size_t>(edit_of_scan[i])].pose = T;
+    }
   }
   const double loop_wall = seconds_since(loop0);
   const double loop_cpu = thread_cpu_s() - cpu0;
@@ -245,6 +268,8 @@ bool run_offline(const OfflineOptions& opt, OfflineResult& res) {
     note(last_t, buf);
   }
   s.extra["malformed_lines"] = res.issues;
+  s.extra["loop_edges"] = graph.loop_edges();
+  s.extra["loop_optimizations"] = graph.optimizations();
   s.extra["map_refused"] = loc->map().refused();
   s.extra["realtime_factor"] = res.realtime_factor;
   s.extra["realtime_factor_cpu"] = res.realtime_factor_cpu;

@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "core/features/feature_params.hpp"
+#include "core/localization/graph_mapper.hpp"
 #include "core/localization/localizer.hpp"
 #include "core/map/feature_map.hpp"
 #include "firmware_host/eval/relations.hpp"
@@ -26,6 +27,7 @@ struct OfflineOptions {
   core::FeatureParams features;
   core::LocalizerParams localizer;  // T_base_laser is set from the laser offset in force
   core::MapParams map;
+  core::GraphMapperParams graph;    // loop closure (not with given poses)
   std::optional<bool> known_poses;  // nullopt: detect
   bool progress = false;            // a progress line on stderr
   std::uint64_t max_scans = 0;      // 0: all

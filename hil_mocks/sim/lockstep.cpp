@@ -3,8 +3,6 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <cstdio>
-#include <cstdlib>
 #include <numbers>
 #include <stdexcept>
 
@@ -238,32 +236,7 @@ SimResult run_tour(const World& world, const Tour& tour, const SimParams& params
         const core::LocalizationResult r = localizer.process(scan, odom);
         const auto t1 = std::chrono::steady_clock::now();
         res.allocations_in_localizer += rt::thread_allocations() - a0;
-        static const bool dbg = std::getenv("SPLAM_GRAPH_DEBUG") != nullptr;
-        const auto traj_rms = [&]() {
-          double q = 0.0;
-          for (std::size_t i = 0; i < res.samples.size() && i < graph.scan_count(); ++i)
-            q += (graph.corrected_pose(i).translation() - res.samples[i].truth.translation()).squaredNorm();
-          return std::sqrt(q / std::max<double>(1.0, static_cast<double>(res.samples.size())));
-        };
-        const double rms0 = dbg ? traj_rms() : 0.0;
-        const core::GraphStep gs = graph.after_scan(localizer, r);
-        if (dbg && gs.node >= 0) {
-          const core::PoseGraph& G = graph.graph();
-          for (int ei = G.edge_count() - gs.edges; ei < G.edge_count(); ++ei) {
-            const core::PoseGraphEdge& e = G.edge(ei);
-            const std::size_t sa = graph.node_scan(e.from) - 1, sb = graph.node_scan(e.to) - 1;
-            const Pose2 tb = sb < res.samples.size() ? truth : truth;
-            const Pose2 ta = res.samples[sa].truth;
-            const Pose2 zt = core::between(ta, tb);
-            const Pose2 dz = core::between(zt, e.Z_from_to);
-            std::fprintf(stderr, "edge %d->%d chi2 %.1f Zerr %.4f %.4f %.3fdeg info %.0f %.0f %.0f\n", e.from, e.to, G.chi2(e), dz.x_m, dz.y_m, dz.th_rad*57.3, e.information(0,0), e.information(1,1), e.information(2,2));
-          }
-        }
-        if (gs.optimized && std::getenv("SPLAM_GRAPH_DEBUG"))
-          std::fprintf(stderr, "opt scan %zu node %d edges %d loops %d corr %.4f m %.3f deg moved %d truth err before %.4f chi2 %.1f -> %.1f edges %d after %.4f traj %.4f -> %.4f\n",
-                       res.samples.size(), gs.node, gs.edges, gs.loop_edges, gs.correction_m, gs.correction_rad * 57.2958,
-                       gs.moved_features, (r.T_map_base.translation() - truth.translation()).norm(), gs.chi2_before, gs.chi2_after, graph.graph().edge_count(),
-                       (localizer.pose().translation() - truth.translation()).norm(), rms0, traj_rms());
+        graph.after_scan(localizer, r);  // loop closure: may move the map and the pose
         SimSample s;
         s.t_s = static_cast<double>(scan.stamp_ns) * 1e-9;
         s.truth = truth;

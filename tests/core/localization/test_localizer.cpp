@@ -1,4 +1,5 @@
 #include <catch2/catch.hpp>
+#include <Eigen/LU>
 #include <memory>
 #include <numbers>
 #include <random>
@@ -643,4 +644,33 @@ TEST_CASE("a long map wall is not reshaped by one curve over it and a corner", "
   // Without the limit the same observation does reshape it (the case the limit is for).
   CHECK(reshaped_by_corner_curve(100.0, wall_m) == 1);
   CHECK(wall_m == 0.0);
+}
+
+TEST_CASE("a scan matched against one submap alone finds the pose from that submap's features only", "[core][localization]") {
+  Rig rig(kRoom);
+  const Pose2 truth{2.0, 3.0, 0.0};
+  rig.loc.reset(truth);
+  rig.step(truth, Pose2{});  // scan 1 maps the room
+  const auto r = rig.step(truth, Pose2{});
+  REQUIRE(r.status == LocStatus::kLocalized);
+  // From a seed 5 cm and 1 deg off, the features first seen in scan 1 bring the pose back, with
+  // information in every direction (the room constrains all three).
+  const Pose2 seed{2.05, 2.97, 0.0175};
+  Pose2 T;
+  Eigen::Matrix3d info;
+  int degenerate = 3;
+  const int matched = rig.loc.match_submap(1, 1, seed, T, info, degenerate);
+  CHECK(matched >= LocalizerParams{}.min_matches);
+  CHECK(degenerate == 0);
+  CHECK(pos_err(T, truth) < 0.01);
+  CHECK(rot_err(T, truth) < 0.003);
+  CHECK(info.determinant() > 0.0);
+  // No feature was first seen after scan 1: nothing to match, the seed is returned.
+  CHECK(rig.loc.match_submap(2, 1000, seed, T, info, degenerate) == 0);
+  CHECK(pos_err(T, seed) == 0.0);
+  CHECK(info.isZero());
+  // The main solve's state is untouched: the next scan localizes as before.
+  const auto r3 = rig.step(truth, Pose2{});
+  CHECK(r3.status == LocStatus::kLocalized);
+  CHECK(pos_err(r3.T_map_base, truth) < 0.01);
 }

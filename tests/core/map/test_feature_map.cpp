@@ -1,4 +1,5 @@
 #include <catch2/catch.hpp>
+#include <array>
 #include <cmath>
 #include <random>
 #include <vector>
@@ -444,4 +445,52 @@ TEST_CASE("merging a line into one marked at the same end averages the two marks
   CHECK(map.feature(a).marks[k].observations == 2);
   CHECK(map.feature(a).marks[k].p.x() == Approx(3.01).margin(1e-6));
   CHECK(map.find_mark(a, {0.0, 0.0}, {-1.0, 0.0}, 0.05) >= 0);
+}
+
+TEST_CASE("a feature moved rigidly keeps its shape, its line model and its marks, and is found at its new place", "[core][map]") {
+  FeatureMap map;
+  const int line = map.add_line(line_points({0, 0}, {3, 0}, 30, 0.002), 1);
+  const int curve = map.add_curve(arc_points({5, 5}, 2.0, 0.0, 1.5, 60), 1);
+  REQUIRE(line >= 0);
+  REQUIRE(curve >= 0);
+  REQUIRE(map.observe_end(line, {3.0, 0.0}, {1.0, 0.0}, 0.01));
+  const std::vector<Vec2> before(map.polyline(curve).begin(), map.polyline(curve).end());
+  const Pose2 T{10.0, -2.0, 0.5};
+  map.transform(line, T);
+  map.transform(curve, T);
+  const MapFeature& fl = map.feature(line);
+  CHECK((fl.ends[0] - T.transform({0, 0})).norm() < 0.01);
+  CHECK((fl.ends[1] - T.transform({3, 0})).norm() < 0.01);
+  const EndMark& mk = fl.marks[0].weight > 0.0 ? fl.marks[0] : fl.marks[1];
+  REQUIRE(mk.weight > 0.0);
+  CHECK((mk.p - T.transform({3, 0})).norm() < 1e-9);
+  CHECK((mk.out - Vec2(std::cos(0.5), std::sin(0.5))).norm() < 1e-9);
+  const auto poly = map.polyline(curve);
+  REQUIRE(poly.size() == before.size());
+  for (std::size_t i = 0; i < poly.size(); ++i) CHECK((poly[i] - T.transform(before[i])).norm() < 1e-9);
+  // The moments moved too: more points on the moved line refine it in place.
+  REQUIRE(map.update_line(line, line_points(T.transform({0.5, 0}), T.transform({2.5, 0}), 20), 2) == MapStatus::kOk);
+  CHECK(map.closest(line, T.transform({1.5, 0.0})).distance_m < 0.005);
+  // The index follows: nothing at the old place, both at the new one.
+  std::array<int, 8> out{};
+  CHECK(map.query_box({-0.5, -0.5}, {3.5, 0.5}, out) == 0);
+  const Vec2 c = T.transform({1.5, 0.0});
+  CHECK(map.query_box(c - Vec2(0.2, 0.2), c + Vec2(0.2, 0.2), out) == 1);
+  CHECK(out[0] == line);
+}
+
+TEST_CASE("a feature deformed point by point follows each part's correction", "[core][map]") {
+  FeatureMap map;
+  const int curve = map.add_curve(line_points({0, 0}, {4, 0.0}, 80), 1);
+  REQUIRE(curve >= 0);
+  // Left of x = 2 stays; right of it moves up by 5 cm.
+  map.deform(curve, [](const Vec2& p) { return p.x() < 2.0 ? Pose2{} : Pose2{0.0, 0.05, 0.0}; });
+  CHECK(map.closest(curve, {1.0, 0.0}).distance_m < 1e-6);
+  CHECK(map.closest(curve, {3.0, 0.05}).distance_m < 1e-6);
+  CHECK(map.closest(curve, {3.0, 0.0}).distance_m > 0.04);
+  // A line turns and shifts as a whole so that its ends go where their corrections take them.
+  const int line = map.add_line(line_points({0, 10}, {2, 10}, 20), 1);
+  map.deform(line, [](const Vec2& p) { return p.x() < 1.0 ? Pose2{0.0, 0.0, 0.0} : Pose2{0.0, 0.02, 0.0}; });
+  CHECK((map.feature(line).ends[0] - Vec2(0.0, 10.0)).norm() < 1e-3);
+  CHECK((map.feature(line).ends[1] - Vec2(2.0, 10.02)).norm() < 1e-3);
 }

@@ -51,3 +51,26 @@ TEST_CASE("config: sim.toml gives the simulated robot the issue's odometry error
   CHECK(robot.localization.degenerate_eig == c.localization.degenerate_eig);
   CHECK(robot.features.split_threshold_m == c.features.split_threshold_m);
 }
+
+TEST_CASE("config: loop closure is on in the simulator and off on the robot, and [graph] keys are checked", "[host]") {
+  const auto sim = load_config(std::filesystem::path(SPLAM_SOURCE_DIR) / "config" / "sim.toml");
+  const auto robot = load_config(std::filesystem::path(SPLAM_SOURCE_DIR) / "config" / "splamd.toml");
+  CHECK(sim.graph.enabled);
+  CHECK_FALSE(robot.graph.enabled);  // costs local accuracy on the real logs (splamd.toml says)
+  const auto c = load_config_string("[graph]\nenabled = true\nnode_spacing_m = 0.25\nsubmap_nodes = 4\n", "g.toml");
+  CHECK(c.graph.enabled);
+  CHECK(c.graph.node_spacing_m == 0.25);
+  CHECK(c.graph.submap_nodes == 4);
+  const auto error_of = [](const std::string& text) -> std::string {
+    try {
+      load_config_string(text, "g.toml");
+    } catch (const ConfigError& e) {
+      return e.what();
+    }
+    return "";
+  };
+  const std::string typo = error_of("[graph]\nnode_spacing = 0.5\n");
+  CHECK(typo.find("graph.node_spacing") != std::string::npos);
+  const std::string range = error_of("[graph]\nsubmap_nodes = 0\n");
+  CHECK(range.find("graph.submap_nodes") != std::string::npos);
+}

@@ -92,6 +92,9 @@ SimResult run_ring_exact_odometry() {
   const Tour tour = load_tour_string(R"({"world": "ring", "waypoints": [)" + waypoints + "]}", "ring-tour.json");
   SimParams params = sim_toml_params();
   params.odometry = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+  // The localizer's own behaviour, without loop closure: with it on, this run measured 0.065 m
+  // and 1.10 deg (the graph costs here; the README says so).
+  params.graph.enabled = false;
   auto loc = make_localizer(params);
   const SimResult r = run_tour(world, tour, params, *loc);
   WARN("ring, exact odometry: ATE RMSE " << r.ate_rmse_m << " m, max heading error " << r.max_heading_err_deg << " deg");
@@ -111,31 +114,32 @@ TEST_CASE("sim corridors out-and-back tour: ATE RMSE <= 5 cm, heading <= 1.5 deg
   CHECK(run.result.max_heading_err_deg <= 1.5);
 }
 
-TEST_CASE("sim rotunda out-and-back tour: ATE RMSE <= 5 cm, heading <= 1.5 deg", "[sim][.limits]") {
-  const TourRun run = run_config_tour("rotunda-tour");
-  CHECK(run.result.distance_m >= 200.0);
-  CHECK(run.result.ate_rmse_m <= 0.05);
-  CHECK(run.result.max_heading_err_deg <= 1.5);
-}
-
-TEST_CASE("sim rotunda out-and-back tour stays within the regression guard, short of the issue's limits", "[sim]") {
+TEST_CASE("sim rotunda out-and-back tour: ATE RMSE <= 5 cm, heading <= 1.5 deg", "[sim][limits]") {
 #ifdef SPLAM_SANITIZED
   splam::test::skip_test("the out-and-back tours are too slow under sanitizers");
 #endif
-  // Seed 1 measured: 0.116 m / 1.28 deg (degenerate_eig 8; 0.107 m / 1.35 deg with 15) on the
-  // tour that looks into the two round rooms rather than circling them (seeds 1-8: 0.046 m mean,
-  // 6 within both limits). Most of seed 1's error is the map turned 0.55 deg about the rotunda's
-  // centre on the ring's north arc, where no end is in view and the odometry's distance ran 5 cm
-  // short: shared by the rest of the run, so after the best rigid fit it is 0.039 m (seeds 1-16:
-  // 0.031 m mean, 15 of 16 within 5 cm). On the tour that circled
-  // them, with the door out of view for up to 5 m and 3.6 rad of turning: 0.130 m / 1.99 deg
-  // (0.114 m / 1.84 deg before the ends' honest sigmas, 0.156 m / 2.42 deg before young_by_part,
-  // 0.178 m / 2.29 deg before the wall ends; before the heading calibration 0.96 m / 8.7 deg).
-  const TourRun rotunda = run_config_tour("rotunda-tour");
-  CHECK(rotunda.result.ate_rmse_m <= 0.14);
-  CHECK(rotunda.result.ate_aligned_rmse_m <= 0.05);
-  CHECK(rotunda.result.max_heading_err_deg <= 2.0);
-  CHECK(rotunda.result.prediction_only <= 20);
+  // With loop closure (sim.toml [graph]), seed 1 measured: ATE RMSE 0.032 m and 0.82 deg at
+  // worst over the trajectory as the pose graph places it at the end; the online estimates
+  // (each as given at its scan) 0.078 m and 1.22 deg. Without loop closure 0.116 m / 1.28 deg:
+  // the map turned 0.55 deg about the rotunda's centre on the ring's north arc, where no end is
+  // in view and the odometry's distance ran 5 cm short, and kept so until the graph closes the
+  // loop back at the start. Seeds 1-8: 0.041 m mean, 7 of 8 within both limits (seed 8: 0.087 m).
+  const TourRun run = run_config_tour("rotunda-tour");
+  const SimResult& r = run.result;
+  WARN("rotunda: online ATE RMSE " << r.online_ate_rmse_m << " m, online max heading error "
+                                   << r.online_max_heading_err_deg << " deg, loop edges " << r.loop_edges
+                                   << ", optimizations " << r.optimizations);
+  CHECK(r.distance_m >= 200.0);
+  CHECK(r.ate_rmse_m <= 0.05);
+  CHECK(r.max_heading_err_deg <= 1.5);
+  CHECK(r.online_max_heading_err_deg <= 1.5);
+  // The loop closure did it: the graph optimized, and the final trajectory is better than the
+  // online estimates (a regression guard on those: 0.078 m measured).
+  CHECK(r.optimizations > 0);
+  CHECK(r.ate_rmse_m < r.online_ate_rmse_m);
+  CHECK(r.online_ate_rmse_m <= 0.10);
+  CHECK(r.ate_aligned_rmse_m <= 0.05);
+  CHECK(r.prediction_only <= 20);
 }
 
 TEST_CASE("sim rotunda tour against a map made from the true poses: the localizer alone within the limits", "[sim]") {
