@@ -9,6 +9,18 @@ namespace splam::core {
 namespace {
 constexpr std::size_t kMaxMatchedSlots = 1024;
 constexpr std::size_t kMaxSubmapsPerScan = 64;
+
+// An information on a pose in the map frame (x, y, th) becomes one on an edge's error (in the
+// frame of the node at heading th_rad) as M^T I M.
+Eigen::Matrix3d edge_frame(double th_rad) {
+  Eigen::Matrix3d M = Eigen::Matrix3d::Identity();
+  const double c = std::cos(th_rad), s = std::sin(th_rad);
+  M(0, 0) = c;
+  M(0, 1) = -s;
+  M(1, 0) = s;
+  M(1, 1) = c;
+  return M;
+}
 }  // namespace
 
 GraphMapper::GraphMapper(const GraphMapperParams& params)
@@ -95,9 +107,7 @@ GraphStep GraphMapper::after_scan(Localizer& loc, const LocalizationResult& r) {
                                               params_.covariance_floor_m * params_.covariance_floor_m,
                                               params_.covariance_floor_rad * params_.covariance_floor_rad)
                                   .asDiagonal();
-    Eigen::Matrix3d M = Eigen::Matrix3d::Identity();  // map frame to the edge's (node k's) frame
-    const double c = std::cos(T.th_rad), sn = std::sin(T.th_rad);
-    M(0, 0) = c; M(0, 1) = -sn; M(1, 0) = sn; M(1, 1) = c;
+    const Eigen::Matrix3d M = edge_frame(T.th_rad);
     const Eigen::Matrix3d P = r.covariance + F;
     W_motion += M.transpose() * P.inverse() * M;
   }
@@ -149,9 +159,7 @@ GraphStep GraphMapper::after_scan(Localizer& loc, const LocalizationResult& r) {
       continue;
     // The scan's information is on the pose in the map frame; the edge's error is in the
     // measurement's frame (turned by the node's heading).
-    Eigen::Matrix3d M = Eigen::Matrix3d::Identity();
-    const double c = std::cos(T_s.th_rad), sn = std::sin(T_s.th_rad);
-    M(0, 0) = c; M(0, 1) = -sn; M(1, 0) = sn; M(1, 1) = c;
+    const Eigen::Matrix3d M = edge_frame(T_s.th_rad);
     const Eigen::Matrix3d I_scan = params_.submap_information_scale * (M.transpose() * info * M);
     // (I^-1 + S)^-1 written so that a singular I (an unconstrained direction) stays singular.
     const Eigen::Matrix3d S = Eigen::Vector3d(params_.submap_sigma_m * params_.submap_sigma_m,
