@@ -30,6 +30,8 @@ GraphMapper::GraphMapper(const GraphMapperParams& params)
   before_.reserve(static_cast<std::size_t>(std::max(params_.node_capacity, 1)));
   correction_.reserve(static_cast<std::size_t>(std::max(params_.node_capacity, 1)));
   node_scan_.reserve(static_cast<std::size_t>(std::max(params_.node_capacity, 1)));
+  node_before_.reserve(static_cast<std::size_t>(std::max(params_.node_capacity, 1)));
+  node_after_.reserve(static_cast<std::size_t>(std::max(params_.node_capacity, 1)));
   slots_.resize(kMaxMatchedSlots);
   points_.resize(kMaxMatchedSlots);
   submap_points_.resize(kMaxSubmapsPerScan);
@@ -40,14 +42,25 @@ void GraphMapper::reset() {
   graph_.clear();
   submaps_.clear();
   node_scan_.clear();
+  node_before_.clear();
+  node_after_.clear();
   trajectory_.clear();
   loop_edges_ = optimizations_ = refused_ = 0;
 }
 
 Pose2 GraphMapper::corrected_pose(std::size_t i) const {
   const ScanPose& s = trajectory_[i];
-  if (graph_.node_count() == 0) return s.T_node_base;
-  return graph_.pose(s.node) * s.T_node_base;
+  if (graph_.node_count() == 0) return s.T_online;
+  const int n = s.node;
+  const std::size_t un = static_cast<std::size_t>(n);
+  if (s.scan == node_scan_[un]) return graph_.pose(n);
+  Pose2 C = graph_.pose(n) * node_after_[un].inverse();
+  if (n + 1 < graph_.node_count()) {
+    const Pose2 C_next = graph_.pose(n + 1) * node_before_[un + 1].inverse();
+    const double f = static_cast<double>(s.scan - node_scan_[un]) / static_cast<double>(node_scan_[un + 1] - node_scan_[un]);
+    C = interpolate(C, C_next, std::clamp(f, 0.0, 1.0));
+  }
+  return C * s.T_online;
 }
 
 int GraphMapper::node_of_scan(std::uint64_t scan) const {
@@ -72,35 +85,39 @@ Eigen::Matrix3d GraphMapper::motion_information(const Pose2& d) const {
 GraphStep GraphMapper::after_scan(Localizer& loc, const LocalizationResult& r) {
   GraphStep step;
   const Pose2 T = r.T_map_base;
-  const auto keep = [&](int node, const Pose2& T_node_base) {
-    if (trajectory_.size() < trajectory_.capacity()) trajectory_.push_back({node, T_node_base});
+  const auto keep = [&](int node) {
+    if (trajectory_.size() < trajectory_.capacity()) trajectory_.push_back({node, loc.scans(), T});
     else ++refused_;
   };
   if (!params_.enabled) {
-    keep(0, T);  // no graph: the pose as estimated
+    keep(0);  // no graph: the pose as estimated
     return step;
   }
   if (graph_.node_count() == 0) {
     const int n0 = graph_.add_node(T);
     node_scan_.push_back(loc.scans());
+    node_before_.push_back(T);
+    node_after_.push_back(T);
     submaps_.push_back({n0, 0});
-    keep(n0, Pose2{});
+    keep(n0);
     step.node = n0;
     return step;
   }
   const int last = graph_.node_count() - 1;
   const Pose2 d = between(graph_.pose(last), T);
   if (std::hypot(d.x_m, d.y_m) < params_.node_spacing_m && std::abs(d.th_rad) < params_.node_spacing_rad) {
-    keep(last, d);
+    keep(last);
     return step;
   }
   const int k = graph_.add_node(T);
   if (k < 0) {
-    keep(last, d);
+    keep(last);
     return step;
   }
   step.node = k;
   node_scan_.push_back(loc.scans());
+  node_before_.push_back(T);
+  node_after_.push_back(T);
   Eigen::Matrix3d W_motion = motion_information(d);
   if (params_.motion_from_covariance) {
     const Eigen::Matrix3d F = Eigen::Vector3d(params_.covariance_floor_m * params_.covariance_floor_m,
@@ -116,7 +133,7 @@ GraphStep GraphMapper::after_scan(Localizer& loc, const LocalizationResult& r) {
     if (submaps_.size() < submaps_.capacity()) submaps_.push_back({k, loc.scans()});
     else ++refused_;
   }
-  keep(k, Pose2{});
+  keep(k);
 
   // The submaps this scan was matched to, by points.
   const int n = loc.matched_slots(slots_, points_);
@@ -237,6 +254,7 @@ void GraphMapper::optimize(Localizer& loc, int node, GraphStep& step) {
   step.correction_m = std::hypot(D.x_m, D.y_m);
   step.correction_rad = std::abs(D.th_rad);
   loc.set_pose(graph_.pose(node) * between(before_[static_cast<std::size_t>(node)], loc.pose()));
+  node_after_[static_cast<std::size_t>(node)] = loc.pose();  // the frame of the scans to come
 }
 
 }  // namespace splam::core

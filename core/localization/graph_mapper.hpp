@@ -2,15 +2,18 @@
 // Loop closure for the feature map: a pose graph beside the Localizer.
 //
 // Every node_spacing_m of travel the current estimate becomes a node. Consecutive nodes are
-// joined by the estimate's own motion (an edge as loose as odometry). The map is cut into
-// submaps: the features first seen while submap_nodes consecutive nodes were made, anchored to
-// the first of them. At each new node the scan is matched again against each submap it was
-// matched to, alone (Localizer::match_submap, no odometry prior), and each match is an edge from
-// that submap's anchor to the node, with the scan's information (none in the directions the
-// submap leaves unconstrained). A match against a submap made long before (loop_submap_gap
-// submaps back or more) that disagrees with the estimate closes a loop: the graph is optimized,
-// every feature moves with its anchor's correction, and the Localizer's pose with the newest
-// node's. Past scans' poses are kept relative to their node, so the whole trajectory follows.
+// joined by the estimate's own motion (an edge as tight as the localizer's covariance there:
+// loose only in the directions the scans left to the odometry). The map is cut into
+// submaps: the features first seen while submap_nodes consecutive nodes were made. At each new
+// node the scan is matched again against each submap it was matched to, alone
+// (Localizer::match_submap, no odometry prior), and each match is an edge to the node from the
+// submap's node nearest the match (a submap is not rigid over its length), with the scan's
+// information (none in the directions the submap leaves unconstrained) and the submap's own
+// error. A match against a submap made long before (loop_submap_gap submaps back or more) that
+// disagrees with the estimate closes a loop: the graph is optimized, each part of each feature
+// moves with the correction of the node nearest it among those that saw the feature, and the
+// Localizer's pose with the newest node's. Past scans' poses are kept with their node (blended
+// toward the next), so the whole trajectory follows.
 //
 // This closes the loops the Localizer's own association reaches (the drift within its gates);
 // a global matcher for larger ones (and kidnapping) is for later. Nodes, edges, submaps and
@@ -90,7 +93,9 @@ class GraphMapper {
 
   /// Scans given to after_scan (those beyond trajectory_capacity are not kept).
   std::size_t scan_count() const { return trajectory_.size(); }
-  /// The i-th scan's pose as the graph now places it.
+  /// The i-th scan's pose as the graph now places it: its online estimate moved by its node's
+  /// correction, blended toward the next node's by its share of the scans between them (no
+  /// steps in the trajectory where consecutive nodes were corrected differently).
   Pose2 corrected_pose(std::size_t i) const;
 
   const PoseGraph& graph() const { return graph_; }
@@ -107,8 +112,9 @@ class GraphMapper {
     std::uint64_t first_scan = 0;  // features first seen from this scan on (to the next submap's)
   };
   struct ScanPose {
-    int node = 0;
-    Pose2 T_node_base{};
+    int node = 0;             // the last node made at or before this scan
+    std::uint64_t scan = 0;   // the Localizer's scan count
+    Pose2 T_online{};         // the estimate as given (in the frame of the scans after `node`)
   };
   int submap_of(std::uint64_t first_scan) const;
   Eigen::Matrix3d motion_information(const Pose2& d) const;
@@ -121,6 +127,9 @@ class GraphMapper {
   /// The node a scan's pose hangs from (the last made at or before it).
   int node_of_scan(std::uint64_t scan) const;
   std::vector<std::uint64_t> node_scan_;  // the Localizer's scan count when each node was made
+  // Each node's online pose as made (the frame of the scans before it) and after the correction
+  // its own loop closure made (the frame of the scans after it).
+  std::vector<Pose2> node_before_, node_after_;
   std::vector<Pose2> before_;  // node poses before an optimization
   std::vector<Pose2> correction_;  // and each node's correction by it (new * inverse(old))
   std::vector<int> slots_, points_, submap_points_, submap_ids_;
