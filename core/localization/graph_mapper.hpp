@@ -99,8 +99,6 @@ class GraphMapper {
   Pose2 corrected_pose(std::size_t i) const;
 
   const PoseGraph& graph() const { return graph_; }
-  /// The Localizer's scan count when node n was made.
-  std::uint64_t node_scan(int n) const { return node_scan_[static_cast<std::size_t>(n)]; }
   int submap_count() const { return static_cast<int>(submaps_.size()); }
   std::uint64_t loop_edges() const { return loop_edges_; }
   std::uint64_t optimizations() const { return optimizations_; }

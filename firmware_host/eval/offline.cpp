@@ -158,9 +158,9 @@ bool run_offline(const OfflineOptions& opt, OfflineResult& res) {
     allocations += rt::total_allocations() - a0;
     const core::GraphStep gs = graph.after_scan(*loc, r);
     if (gs.optimized && gs.correction_m > 0.05) {
-      char buf[160];
-      std::snprintf(buf, sizeof buf, "loop closed: the pose corrected by %.3f m and %.2f deg, %d features moved",
-                    gs.correction_m, gs.correction_rad * 180.0 / std::numbers::pi, gs.moved_features);
+      char buf[200];
+      std::snprintf(buf, sizeof buf, "loop closed: the pose corrected by %.3f m and %.2f deg, %d features moved, graph chi2 %.1f -> %.1f",
+                    gs.correction_m, gs.correction_rad * 180.0 / std::numbers::pi, gs.moved_features, gs.chi2_before, gs.chi2_after);
       note(t, buf);
     }
     if (learn_latency && !res.known_poses)
