@@ -202,8 +202,7 @@ GraphStep GraphMapper::after_scan(Localizer& loc, const LocalizationResult& r) {
     if (s <= current - params_.loop_submap_gap) {
       ++step.loop_edges;
       ++loop_edges_;
-      const Pose2 dd = between(T, T_s);
-      if (std::hypot(dd.x_m, dd.y_m) > params_.loop_trigger_m || std::abs(dd.th_rad) > params_.loop_trigger_rad)
+      if (std::hypot(moved.x_m, moved.y_m) > params_.loop_trigger_m || std::abs(moved.th_rad) > params_.loop_trigger_rad)
         loop_disagrees = true;
     }
   }

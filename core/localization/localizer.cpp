@@ -307,12 +307,7 @@ int Localizer::match_submap(std::uint64_t first_lo, std::uint64_t first_hi, cons
   Eigen::Matrix3d H;
   double rms = 0.0;
   int matched = match_from(*current_fs_, seed, T_out, H, rms, degenerate);
-  const Pose2 moved = between(seed, T_out);
-  if (matched >= params_.min_matches &&
-      (std::hypot(moved.x_m, moved.y_m) >= params_.reassociate_m || std::abs(moved.th_rad) >= params_.reassociate_rad)) {
-    const Pose2 seed2 = T_out;
-    matched = match_from(*current_fs_, seed2, T_out, H, rms, degenerate);
-  }
+  matched = reassociate(*current_fs_, seed, matched, T_out, H, rms, degenerate);
   const double L = params_.rotation_scale_m;
   const Eigen::Matrix3d D = Eigen::Vector3d(1.0, 1.0, L).asDiagonal();
   information_out = D * info_s_ * D;
@@ -327,6 +322,19 @@ int Localizer::match_submap(std::uint64_t first_lo, std::uint64_t first_hi, cons
     information_out.setZero();
     T_out = seed;
     return 0;
+  }
+  return matched;
+}
+
+int Localizer::reassociate(const FeatureSet& fs, Pose2 seed, int matched, Pose2& T_est, Eigen::Matrix3d& H,
+                           double& rms, int& degenerate) {
+  // A large correction means the association was made far from the truth: associate again at
+  // the corrected pose and solve once more from there.
+  for (int round = 1; round < params_.association_rounds && matched >= params_.min_matches; ++round) {
+    const Pose2 c_last = between(seed, T_est);
+    if (std::hypot(c_last.x_m, c_last.y_m) < params_.reassociate_m && std::abs(c_last.th_rad) < params_.reassociate_rad) break;
+    seed = T_est;
+    matched = match_from(fs, seed, T_est, H, rms, degenerate);
   }
   return matched;
 }
@@ -849,7 +857,6 @@ LocalizationResult Localizer::run(const FeatureSet& fs, const Pose2& T_odom_base
   prepare_observations(fs, T_pred, true);
   associate();
   Pose2 T_est = T_pred;
-  T_seed_last_round_ = T_pred;
   prior_T_ = T_pred;
   prior_info_s_ = prior_information(P_pred);
   Eigen::Matrix3d H = Eigen::Matrix3d::Zero();
@@ -859,15 +866,7 @@ LocalizationResult Localizer::run(const FeatureSet& fs, const Pose2& T_odom_base
   bool any_assoc = false;
   for (int oi = 0; oi < w.obs_count; ++oi) any_assoc |= w.obs[static_cast<std::size_t>(oi)].assoc_count > 0;
   if (any_assoc) matched_points = solve_pose(T_pred, T_est, H, rms, degenerate);
-  // A large correction means the association was made far from the truth: associate again at
-  // the corrected pose and solve once more from there.
-  for (int round = 1; round < params_.association_rounds && matched_points >= params_.min_matches; ++round) {
-    const Pose2 c_last = between(T_seed_last_round_, T_est);
-    if (std::hypot(c_last.x_m, c_last.y_m) < params_.reassociate_m && std::abs(c_last.th_rad) < params_.reassociate_rad) break;
-    T_seed_last_round_ = T_est;
-    const Pose2 seed = T_est;
-    matched_points = match_from(fs, seed, T_est, H, rms, degenerate);
-  }
+  matched_points = reassociate(fs, T_pred, matched_points, T_est, H, rms, degenerate);
 
   // A large heading correction is either the odometry's error (real logs turn badly) or a wrong
   // basin (points slid onto neighbouring walls). Both hypotheses are solved and the one that puts

@@ -254,6 +254,11 @@ class Localizer {
   int solve_pose(const Pose2& T_pred, Pose2& T_est, Eigen::Matrix3d& H_out, double& rms, int& degenerate);
   /// Observations placed at seed, associated against *am_, pose solved from seed.
   int match_from(const FeatureSet& fs, const Pose2& seed, Pose2& T_est, Eigen::Matrix3d& H, double& rms, int& degenerate);
+  /// Further association rounds (up to association_rounds in all) while the solve from `seed`
+  /// moved the pose to T_est by more than reassociate_m / reassociate_rad; returns the matched
+  /// points of the last solve.
+  int reassociate(const FeatureSet& fs, Pose2 seed, int matched, Pose2& T_est, Eigen::Matrix3d& H, double& rms,
+                  int& degenerate);
   /// A solved pose is taken: enough points, not wholly degenerate, correction within bounds.
   bool acceptable(int matched, int degenerate, const Pose2& seed, const Pose2& T_est) const;
   void update_map(const FeatureSet& fs, const Pose2& T_map_base, LocalizationResult& r);
@@ -288,7 +293,6 @@ class Localizer {
 
   Pose2 T_map_base_{};
   Pose2 T_odom_last_{};
-  Pose2 T_seed_last_round_{};
   Pose2 T_odom_prev_{};
   std::int64_t stamp_last_ns_ = 0;  // the last scan's time (interlace_motion)
   double rot_scale_ = 1.0, rot_per_m_ = 0.0;

@@ -543,26 +543,18 @@ void FeatureMap::transform(int slot, const Pose2& T_new_old) {
   MapFeature& f = features_[static_cast<std::size_t>(slot)];
   if (!f.alive) return;
   index_remove(slot);
-  const double c = std::cos(T_new_old.th_rad), s = std::sin(T_new_old.th_rad);
-  const auto rotate = [c, s](const Vec2& v) { return Vec2(c * v.x() - s * v.y(), s * v.x() + c * v.y()); };
   if (f.kind == MapFeatureKind::kLine) {
     for (Vec2& e : f.ends) e = T_new_old.transform(e);
     LineMoments& m = f.moments;
     m.mean = T_new_old.transform(m.mean);
     // Second moments turn as R S R^T.
+    const double c = std::cos(T_new_old.th_rad), s = std::sin(T_new_old.th_rad);
     const double xx = m.sxx, xy = m.sxy, yy = m.syy;
     m.sxx = c * c * xx - 2.0 * c * s * xy + s * s * yy;
     m.syy = s * s * xx + 2.0 * c * s * xy + c * c * yy;
     m.sxy = c * s * (xx - yy) + (c * c - s * s) * xy;
-  } else if (f.block >= 0) {
-    Vec2* v = vertices(f.block);
-    for (int i = 0; i < f.vertex_count; ++i) v[i] = T_new_old.transform(v[i]);
   }
-  for (EndMark& mk : f.marks) {
-    if (mk.weight <= 0.0) continue;
-    mk.p = T_new_old.transform(mk.p);
-    mk.out = rotate(mk.out);
-  }
+  move_points(f, [&T_new_old](const Vec2&) { return T_new_old; });
   finish_shape(slot);
 }
 

@@ -216,6 +216,10 @@ class FeatureMap {
     return &curve_pool_[static_cast<std::size_t>(block) * params_.curve_vertices];
   }
   void line_from_moments(MapFeature& f) const;
+  /// Moves a curve's vertices and every mark of f, each point p by correction_at(p) (transform
+  /// and deform; the caller takes the feature out of the index and finishes its shape).
+  template <typename CorrectionAt>
+  void move_points(MapFeature& f, CorrectionAt&& correction_at);
 
   MapParams params_;
   std::vector<MapFeature> features_;
@@ -244,6 +248,20 @@ class FeatureMap {
 };
 
 template <typename CorrectionAt>
+void FeatureMap::move_points(MapFeature& f, CorrectionAt&& correction_at) {
+  if (f.kind == MapFeatureKind::kCurve && f.block >= 0) {
+    Vec2* v = vertices(f.block);
+    for (int i = 0; i < f.vertex_count; ++i) v[i] = correction_at(v[i]).transform(v[i]);
+  }
+  for (EndMark& mk : f.marks) {
+    if (mk.weight <= 0.0) continue;
+    const Pose2 D = correction_at(mk.p);
+    mk.p = D.transform(mk.p);
+    mk.out = Pose2{0.0, 0.0, D.th_rad}.transform(mk.out);
+  }
+}
+
+template <typename CorrectionAt>
 void FeatureMap::deform(int slot, CorrectionAt&& correction_at) {
   MapFeature& f = features_[static_cast<std::size_t>(slot)];
   if (!f.alive) return;
@@ -256,23 +274,12 @@ void FeatureMap::deform(int slot, CorrectionAt&& correction_at) {
                           : correction_at(a0).th_rad;
     // The rigid motion turning by th that takes the old midpoint to the new one.
     const Vec2 ma = 0.5 * (a0 + a1), mb = 0.5 * (b0 + b1);
-    const double c = std::cos(th), s = std::sin(th);
-    const Vec2 rma(c * ma.x() - s * ma.y(), s * ma.x() + c * ma.y());
+    const Vec2 rma = Pose2{0.0, 0.0, th}.transform(ma);
     transform(slot, Pose2{mb.x() - rma.x(), mb.y() - rma.y(), th});
     return;
   }
   index_remove(slot);
-  if (f.block >= 0) {
-    Vec2* v = vertices(f.block);
-    for (int i = 0; i < f.vertex_count; ++i) v[i] = correction_at(v[i]).transform(v[i]);
-  }
-  for (EndMark& mk : f.marks) {
-    if (mk.weight <= 0.0) continue;
-    const Pose2 D = correction_at(mk.p);
-    mk.p = D.transform(mk.p);
-    const double c = std::cos(D.th_rad), s = std::sin(D.th_rad);
-    mk.out = Vec2(c * mk.out.x() - s * mk.out.y(), s * mk.out.x() + c * mk.out.y());
-  }
+  move_points(f, correction_at);
   finish_shape(slot);
 }
 
