@@ -3,11 +3,13 @@
 // segmentation (jump breaks + split at the farthest point) so the localizer can be tested on
 // features whose truth is known, independently of the real extractor.
 #include <cmath>
+#include <memory>
 #include <random>
 #include <string>
 
 #include "core/features/feature.hpp"
 #include "core/geometry/pose2.hpp"
+#include "core/localization/localizer.hpp"
 #include "core/scan/laser_scan.hpp"
 #include "core/spline/bspline_fit.hpp"
 #include "hil_mocks/world/world.hpp"
@@ -130,5 +132,26 @@ inline void simple_lines(const core::LaserScan& scan, core::FeatureSet& fs, doub
 }
 
 inline hil::World load_world(const std::string& json) { return hil::World::load_string(json, "test-world"); }
+
+/// A localizer in a world: each step ray casts a scan from the true pose (range noise
+/// noise_m), segments it (simple_lines) and hands the features to the localizer.
+struct Rig {
+  explicit Rig(const char* world_json, core::LocalizerParams lp = {}, core::MapParams mp = {}, unsigned rng_seed = 42)
+      : world(load_world(world_json)), loc(core::FeatureParams{}, lp, mp), fs(std::make_unique<core::FeatureSet>()),
+        rng(rng_seed) {}
+
+  core::LocalizationResult step(const Pose2& truth, const Pose2& odom, double noise_m = 0.005) {
+    spec.noise_m = noise_m;
+    const core::LaserScan scan = ray_scan(world, truth, spec, &rng);
+    simple_lines(scan, *fs);
+    return loc.process_features(*fs, odom);
+  }
+
+  hil::World world;
+  core::Localizer loc;
+  std::unique_ptr<core::FeatureSet> fs;
+  ScanSpec spec;
+  std::mt19937 rng;
+};
 
 }  // namespace splam::test

@@ -9,6 +9,7 @@
 
 using namespace splam::core;
 using splam::test::ray_scan;
+using splam::test::Rig;
 using splam::test::ScanSpec;
 using splam::test::simple_lines;
 
@@ -24,18 +25,9 @@ const char* kLoop = R"({"format": "splam-world/1", "name": "loop", "start": {"x"
     {"type": "segment", "from": [7, 6], "to": [7, 5.4]}
   ]})";
 
-struct Drive {
-  splam::hil::World world = splam::test::load_world(kLoop);
-  Localizer loc{FeatureParams{}, LocalizerParams{}, MapParams{}};
-  std::unique_ptr<FeatureSet> fs = std::make_unique<FeatureSet>();
-  ScanSpec spec;
-  std::mt19937 rng{3};
-
-  LocalizationResult step(const Pose2& truth, const Pose2& odom) {
-    spec.noise_m = 0.005;
-    simple_lines(ray_scan(world, truth, spec, &rng), *fs);
-    return loc.process_features(*fs, odom);
-  }
+// The loop world's rig (its own noise seed).
+struct Drive : Rig {
+  explicit Drive(const char* world_json = kLoop) : Rig(world_json, {}, {}, 3) {}
 };
 
 /// Drives the loop round the block (counter-clockwise, once and a bit), the odometry with a
@@ -119,8 +111,7 @@ TEST_CASE("graph mapper closes a loop: drift along a corridor too long to see it
   // is within the laser's 5.6 m, so the scans say nothing along the corridor and the estimate
   // follows the odometry, which runs 0.5 % long when driving east (and is exact otherwise). Back
   // at the start, the first walls mapped show the drift: the graph puts it back.
-  Drive d;
-  d.world = splam::test::load_world(R"({"format": "splam-world/1", "name": "long", "start": {"x": 1, "y": 1, "theta": 0},
+  Drive d(R"({"format": "splam-world/1", "name": "long", "start": {"x": 1, "y": 1, "theta": 0},
     "walls": [
       {"type": "polyline", "points": [[0, 0], [28, 0], [28, 6], [0, 6]], "closed": true},
       {"type": "polyline", "points": [[2, 2], [26, 2], [26, 4], [2, 4]], "closed": true}]})");

@@ -12,6 +12,7 @@
 
 using namespace splam::core;
 using splam::test::ray_scan;
+using splam::test::Rig;
 using splam::test::ScanSpec;
 using splam::test::simple_lines;
 
@@ -36,24 +37,6 @@ const char* kRoundRoom = R"({"format": "splam-world/1", "name": "round", "start"
             {"type": "segment", "from": [2.349, 0.855], "to": [4.0, 0.855]},
             {"type": "segment", "from": [2.349, -0.855], "to": [4.0, -0.855]},
             {"type": "segment", "from": [4.0, -0.855], "to": [4.0, 0.855]}]})";
-
-struct Rig {
-  explicit Rig(const char* world_json, LocalizerParams lp = {}, MapParams mp = {})
-      : world(splam::test::load_world(world_json)), loc(FeatureParams{}, lp, mp), fs(std::make_unique<FeatureSet>()) {}
-
-  LocalizationResult step(const Pose2& truth, const Pose2& odom, double noise_m = 0.005) {
-    spec.noise_m = noise_m;
-    const LaserScan scan = ray_scan(world, truth, spec, &rng);
-    simple_lines(scan, *fs);
-    return loc.process_features(*fs, odom);
-  }
-
-  splam::hil::World world;
-  Localizer loc;
-  std::unique_ptr<FeatureSet> fs;
-  ScanSpec spec;
-  std::mt19937 rng{42};
-};
 
 double pos_err(const Pose2& a, const Pose2& b) { return std::hypot(a.x_m - b.x_m, a.y_m - b.y_m); }
 double rot_err(const Pose2& a, const Pose2& b) { return std::abs(wrap_angle(a.th_rad - b.th_rad)); }
