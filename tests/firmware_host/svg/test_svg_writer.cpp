@@ -82,7 +82,7 @@ TEST_CASE("svg: save writes the file and names a bad path", "[host]") {
 TEST_CASE("splam-world-demo draws world.svg for every shipped world", "[host]") {
   const auto exe = splam::test::binary_dir() / "bin" / "splam-world-demo";
   if (!std::filesystem::exists(exe)) splam::test::skip_test("splam-world-demo is not built");
-  for (const char* world : {"corridors", "rotunda", "office"}) {
+  for (const char* world : {"corridors", "rotunda", "office", "twin-wards", "atrium"}) {
     INFO(world);
     const auto out = std::filesystem::temp_directory_path() / (std::string("splam_test_world_demo_") + world + "_" + std::to_string(::getpid()));
     std::filesystem::remove_all(out);

@@ -109,7 +109,7 @@ TEST_CASE("the URG sees structure everywhere on the tours and a wall is near eve
   // The localization tests need walls in view: at every scan along every tour (every 0.5 m,
   // heading along the leg) at least a quarter of the URG-04LX beams (5.6 m) return, and from every reachable place
   // (sampled every 0.5 m) some wall is within 3.5 m.
-  for (const char* name : {"corridors", "rotunda", "office"}) {
+  for (const char* name : {"corridors", "rotunda", "office", "twin-wards", "atrium"}) {
     INFO(name);
     const auto dir = splam::test::source_dir() / "config";
     const World w = World::load_file(dir / "worlds" / (std::string(name) + ".json"));

@@ -40,7 +40,7 @@ void check_legs_and_ends(const Loaded& l) {
 }  // namespace
 
 TEST_CASE("out-and-back tours are long, clear and pass near 80 percent of the reachable area", "[hil][world]") {
-  for (const char* file : {"corridors-tour.json", "rotunda-tour.json"}) {
+  for (const char* file : {"corridors-tour.json", "rotunda-tour.json", "twin-wards-tour.json", "atrium-tour.json"}) {
     INFO(file);
     const Loaded l = load(file);
     CHECK(l.tour.length_m() >= 200.0);

@@ -187,6 +187,6 @@ TEST_CASE("every shipped world loads and is enclosed", "[hil][world]") {
     CHECK_FALSE(splam::hil::FreeSpace::find_leak(w));
     CHECK_FALSE(w.disk_collides(w.start().translation()));
   }
-  for (const char* required : {"corridors.json", "rotunda.json", "office.json"})
+  for (const char* required : {"corridors.json", "rotunda.json", "office.json", "twin-wards.json", "atrium.json"})
     CHECK(std::filesystem::exists(splam::test::source_dir() / "config/worlds" / required));
 }
