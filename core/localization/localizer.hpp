@@ -191,6 +191,10 @@ class Localizer {
 
   /// [rt] One scan with the odometry pose at the scan's time.
   LocalizationResult process(const LaserScan& scan, const Pose2& T_odom_base);
+  /// [rt] As above for a scan swept while the robot moved: T_odom_base at its first beam (the
+  /// scan's time) and T_odom_base_last at its last; each beam is placed from the pose interpolated
+  /// at its time (motion-skew correction), all in the frame of the first beam.
+  LocalizationResult process(const LaserScan& scan, const Pose2& T_odom_base, const Pose2& T_odom_base_last);
   /// [rt] Mapping from given poses (logs with corrected poses and no odometry): no correction.
   LocalizationResult process_known_pose(const LaserScan& scan, const Pose2& T_map_base);
   /// [rt] As process(), on features already extracted from `scan` (tests, shared extraction).

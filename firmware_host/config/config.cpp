@@ -17,11 +17,13 @@ SplamConfig read_all(const toml::table& doc, const std::string& name) {
   TableReader root(doc, name, "");
   read_into(root, "arcos", c.arcos);
   read_into(root, "carmen", c.carmen);
+  read_into(root, "control", c.control);
   read_into(root, "features", c.features);
   read_into(root, "graph", c.graph);
   read_into(root, "localization", c.localization);
   read_into(root, "log", c.log);
   read_into(root, "map", c.map);
+  read_into(root, "planner", c.planner);
   read_into(root, "rt", c.rt);
   read_into(root, "scip", c.scip);
   read_into(root, "serial", c.serial);

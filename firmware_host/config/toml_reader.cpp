@@ -1,5 +1,6 @@
 #include "firmware_host/config/toml_reader.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <sstream>
 
@@ -57,6 +58,16 @@ const toml::node* TableReader::lookup(std::string_view key) {
 }
 
 bool TableReader::has(std::string_view key) const { return table_->get(key) != nullptr; }
+
+std::vector<std::string> TableReader::keys() const {
+  std::vector<std::string> out;
+  for (const auto& [k, v] : *table_) out.emplace_back(k.str());
+  // toml++ keeps keys ordered by name; the file's order (by line) is what users read.
+  std::stable_sort(out.begin(), out.end(), [&](const std::string& a, const std::string& b) {
+    return line_of(*table_->get(a)) < line_of(*table_->get(b));
+  });
+  return out;
+}
 
 int TableReader::line_of(const toml::node& n) const {
   return static_cast<int>(n.source().begin.line);

@@ -52,6 +52,8 @@ class TableReader {
   /// Nested table (absent: an empty table, so every get keeps its default).
   TableReader sub(std::string_view key);
   bool has(std::string_view key) const;
+  /// The table's own keys, in the file's order (named entries such as keep-out zones).
+  std::vector<std::string> keys() const;
   /// Throws a ConfigError about key (its line if present, else the table's), e.g. for a check
   /// across several keys: fail("max_speed_mps", "must be >= min_speed_mps").
   [[noreturn]] void fail(std::string_view key, const std::string& why) const;

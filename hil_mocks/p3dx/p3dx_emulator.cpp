@@ -4,19 +4,14 @@
 #include <cmath>
 #include <numbers>
 
+#include "hil_mocks/p3dx/sonar_ring.hpp"
+
 namespace splam::hil::p3dx {
 
 namespace {
 
 constexpr double kDegToRad = std::numbers::pi / 180.0;
 
-// The P3DX sonar ring: position (mm) and heading (deg) in the robot frame, front then rear.
-struct SonarMount { double x_mm, y_mm, th_deg; };
-constexpr SonarMount kSonars[16] = {
-    {69, 136, 90},     {114, 119, 50},    {148, 78, 30},     {166, 27, 10},
-    {166, -27, -10},   {148, -78, -30},   {114, -119, -50},  {69, -136, -90},
-    {-157, -136, -90}, {-203, -119, -130}, {-237, -78, -150}, {-255, -27, -170},
-    {-255, 27, 170},   {-237, 78, 150},   {-203, 119, 130},  {-157, 136, 90}};
 
 // Moves `v` toward `target` by at most rate*dt, with separate rates for speeding up and slowing down.
 double ramp(double v, double target, double accel, double decel, double dt) {
@@ -321,7 +316,7 @@ void P3dxEmulator::integrate(double dt) {
 }
 
 double P3dxEmulator::sonar_range_mm(int i) const {
-  const SonarMount& m = kSonars[i];
+  const SonarMount& m = hil::kSonars[i];
   const core::Vec2 origin = truth_.transform({m.x_mm * 1e-3, m.y_mm * 1e-3});
   const double ang = truth_.th_rad + m.th_deg * kDegToRad;
   const auto hit = world_.ray_cast(origin, ang, params_.sonar_max_range_m);

@@ -16,28 +16,23 @@ using core::Vec2;
 SimRobot::SimRobot(const Pose2& start, const OdometryErrorParams& params, std::uint32_t seed)
     : p_(params), truth_(start), odom_(start), rng_(seed) {}
 
-namespace {
-
-/// Exact unicycle motion over one step (an arc of length ds turning dth).
-Pose2 advance(const Pose2& p, double ds, double dth) {
+Pose2 unicycle_advance(const Pose2& p, double ds, double dth) {
   const double mid = p.th_rad + 0.5 * dth;
   // Chord of the arc: 2 sin(dth/2) / dth * ds (-> ds for a straight step).
   const double chord = std::abs(dth) > 1e-9 ? ds * std::sin(0.5 * dth) / (0.5 * dth) : ds;
   return {p.x_m + chord * std::cos(mid), p.y_m + chord * std::sin(mid), core::wrap_angle(p.th_rad + dth)};
 }
 
-}  // namespace
-
 void SimRobot::step(double v_mps, double w_radps, double dt_s) {
   const double ds = v_mps * dt_s, dth = w_radps * dt_s;
-  truth_ = advance(truth_, ds, dth);
+  truth_ = unicycle_advance(truth_, ds, dth);
   distance_m_ += std::abs(ds);
   const double ads = std::abs(ds), adth = std::abs(dth);
   const double ds_o = ds * (1.0 + p_.scale_error) + gauss_(rng_) * p_.trans_noise_m_per_sqrt_m * std::sqrt(ads);
   const double dth_o = dth * (1.0 + p_.rot_scale_error) + p_.heading_bias_rad_per_m * ads +
                        gauss_(rng_) * p_.rot_noise_rad_per_sqrt_m * std::sqrt(ads) +
                        gauss_(rng_) * p_.rot_noise_rad_per_sqrt_rad * std::sqrt(adth);
-  odom_ = advance(odom_, ds_o, dth_o);
+  odom_ = unicycle_advance(odom_, ds_o, dth_o);
 }
 
 WaypointFollower::WaypointFollower(const Tour& tour, const FollowerParams& params) : tour_(tour), p_(params) {}
@@ -75,34 +70,40 @@ core::ScanGeometry UrgSimulator::geometry() const {
   g.angle_step_rad = p_.step_rad;
   g.range_min_m = p_.range_min_m;
   g.range_max_m = p_.range_max_m;
-  g.beam_period_s = 0.0;  // the harness scans from one pose (no motion skew)
+  g.beam_period_s = p_.beam_period_s;  // 0: scan() casts every beam from one pose (no motion skew)
   return g;
 }
 
-void UrgSimulator::scan(const Pose2& T_world_laser, std::int64_t stamp_ns, core::LaserScan& out) {
+void UrgSimulator::begin_scan(std::int64_t stamp_ns, core::LaserScan& out) {
   out.geometry = geometry();
   out.beam_count = static_cast<std::uint32_t>(std::min<int>(p_.beams, static_cast<int>(core::kMaxBeams)));
   out.stamp_ns = stamp_ns;
   out.sequence = sequence_++;
-  const Vec2 origin = T_world_laser.translation();
-  for (std::uint32_t i = 0; i < out.beam_count; ++i) {
-    const double a = T_world_laser.th_rad + out.geometry.angle(i);
-    const auto hit = world_.ray_cast(origin, a, p_.range_max_m);
-    if (!hit) {
-      out.range_m[i] = 0.0f;
-      out.code[i] = core::kBeamNoReturn;
-      continue;
-    }
-    const double sigma = std::max(p_.noise_min_m, p_.noise_fraction * hit->range_m);
-    const double r = hit->range_m + sigma * gauss_(rng_);
-    if (r < p_.range_min_m || r > p_.range_max_m) {
-      out.range_m[i] = 0.0f;
-      out.code[i] = r > p_.range_max_m ? core::kBeamNoReturn : core::kBeamOutOfRange;
-      continue;
-    }
+}
+
+double UrgSimulator::beam(const Pose2& T_world_laser, std::uint32_t i, core::LaserScan& out) {
+  const double a = T_world_laser.th_rad + out.geometry.angle(i);
+  const auto hit = world_.ray_cast(T_world_laser.translation(), a, p_.range_max_m);
+  if (!hit) {
+    out.range_m[i] = 0.0f;
+    out.code[i] = core::kBeamNoReturn;
+    return -1.0;
+  }
+  const double sigma = std::max(p_.noise_min_m, p_.noise_fraction * hit->range_m);
+  const double r = hit->range_m + sigma * gauss_(rng_);
+  if (r < p_.range_min_m || r > p_.range_max_m) {
+    out.range_m[i] = 0.0f;
+    out.code[i] = r > p_.range_max_m ? core::kBeamNoReturn : core::kBeamOutOfRange;
+  } else {
     out.range_m[i] = static_cast<float>(r);
     out.code[i] = core::kBeamValid;
   }
+  return hit->range_m;
+}
+
+void UrgSimulator::scan(const Pose2& T_world_laser, std::int64_t stamp_ns, core::LaserScan& out) {
+  begin_scan(stamp_ns, out);
+  for (std::uint32_t i = 0; i < out.beam_count; ++i) beam(T_world_laser, i, out);
 }
 
 SimParams sim_params(const SimConfig& sim, const core::FeatureParams& features, const core::LocalizerParams& localizer,
@@ -128,7 +129,6 @@ Pose2 tour_start(const Tour& tour) {
   return {w0.x(), w0.y(), std::atan2(w1.y() - w0.y(), w1.x() - w0.x())};
 }
 
-std::uint32_t urg_seed_of(std::uint32_t seed) { return seed * 7919u + 17u; }
 
 /// The tour in lockstep (see run_tour); `on_scan(scan, truth, odom, distance_m)` runs at every
 /// scan. Returns whether the tour finished; `collided` is set when the robot's disk touched a wall.
@@ -215,64 +215,50 @@ double aligned_ate_rmse_m(std::span<const SimSample> samples, double* rotation_r
   return std::sqrt(sq / n);
 }
 
-SimResult run_tour(const World& world, const Tour& tour, const SimParams& params, core::Localizer& localizer,
-                   const core::FeatureMap* fixed_map) {
-  SimResult res;
-  if (tour.waypoints.size() < 2) return res;
-  if (fixed_map != nullptr && localizer.params().update_map)
-    throw std::invalid_argument("run_tour: a fixed map needs a localizer with update_map off");
-  localizer.reset(tour_start(tour));
-  if (fixed_map != nullptr) localizer.mutable_map() = *fixed_map;
-  core::GraphMapperParams gp = params.graph;
-  if (fixed_map != nullptr) gp.enabled = false;  // a fixed map is not corrected
-  core::GraphMapper graph(gp);
-  double sq = 0.0, sq_odo = 0.0;
-  res.samples.reserve(static_cast<std::size_t>(params.max_sim_s * 1e9 / static_cast<double>(params.urg.period_ns)) + 2);
-  const bool finished = drive_tour(
-      world, tour, params, urg_seed_of(params.seed), res.collided,
-      [&](const core::LaserScan& scan, const Pose2& truth, const Pose2& odom, double distance_m) {
-        const std::uint64_t a0 = rt::thread_allocations();
-        const auto t0 = std::chrono::steady_clock::now();
-        const core::LocalizationResult r = localizer.process(scan, odom);
-        const auto t1 = std::chrono::steady_clock::now();
-        res.allocations_in_localizer += rt::thread_allocations() - a0;
-        graph.after_scan(localizer, r);  // loop closure: may move the map and the pose
-        SimSample s;
-        s.t_s = static_cast<double>(scan.stamp_ns) * 1e-9;
-        s.truth = truth;
-        s.odom = odom;
-        s.estimate = r.T_map_base;
-        s.distance_m = distance_m;
-        s.pos_err_m = (r.T_map_base.translation() - truth.translation()).norm();
-        s.heading_err_rad = std::abs(core::wrap_angle(r.T_map_base.th_rad - truth.th_rad));
-        s.odom_pos_err_m = (odom.translation() - truth.translation()).norm();
-        s.matched = r.matched;
-        s.matched_points = r.matched_points;
-        s.degenerate_dims = r.degenerate_dims;
-        s.residual_rms_m = r.residual_rms_m;
-        s.quality = r.quality;
-        s.rot_scale = localizer.odometry_rotation_scale();
-        s.rot_per_m = localizer.odometry_rotation_per_m();
-        s.trans_scale = localizer.odometry_translation_scale();
-        s.observed = r.observed;
-        s.added = r.added;
-        s.extended = r.extended;
-        s.merged = r.merged;
-        s.pruned = r.pruned;
-        s.reshaped = r.reshaped;
-        s.status = r.status;
-        s.latency_us = std::chrono::duration<double, std::micro>(t1 - t0).count();
-        if (r.status == core::LocStatus::kPredictionOnly) ++res.prediction_only;
-        sq += s.pos_err_m * s.pos_err_m;
-        sq_odo += s.odom_pos_err_m * s.odom_pos_err_m;
-        res.online_max_heading_err_deg =
-            std::max(res.online_max_heading_err_deg, s.heading_err_rad * 180.0 / std::numbers::pi);
-        res.samples.push_back(s);
-        res.distance_m = distance_m;
-      });
-  res.tour_finished = finished;
+std::uint32_t urg_seed_of(std::uint32_t seed) { return seed * 7919u + 17u; }
+
+SimSample make_sample(const core::LaserScan& scan, const core::LocalizationResult& r, const core::Localizer& localizer,
+                      const Pose2& truth, const Pose2& odom, double distance_m, double latency_us) {
+  SimSample s;
+  s.t_s = static_cast<double>(scan.stamp_ns) * 1e-9;
+  s.truth = truth;
+  s.odom = odom;
+  s.estimate = r.T_map_base;
+  s.distance_m = distance_m;
+  s.pos_err_m = (r.T_map_base.translation() - truth.translation()).norm();
+  s.heading_err_rad = std::abs(core::wrap_angle(r.T_map_base.th_rad - truth.th_rad));
+  s.odom_pos_err_m = (odom.translation() - truth.translation()).norm();
+  s.matched = r.matched;
+  s.matched_points = r.matched_points;
+  s.degenerate_dims = r.degenerate_dims;
+  s.residual_rms_m = r.residual_rms_m;
+  s.quality = r.quality;
+  s.rot_scale = localizer.odometry_rotation_scale();
+  s.rot_per_m = localizer.odometry_rotation_per_m();
+  s.trans_scale = localizer.odometry_translation_scale();
+  s.observed = r.observed;
+  s.added = r.added;
+  s.extended = r.extended;
+  s.merged = r.merged;
+  s.pruned = r.pruned;
+  s.reshaped = r.reshaped;
+  s.status = r.status;
+  s.latency_us = latency_us;
+  return s;
+}
+
+void add_online(SimResult& res, const SimSample& s) {
+  if (s.status == core::LocStatus::kPredictionOnly) ++res.prediction_only;
+  res.online_ate_rmse_m += s.pos_err_m * s.pos_err_m;  // a sum of squares until finish_result
+  res.odom_ate_rmse_m += s.odom_pos_err_m * s.odom_pos_err_m;
+  res.online_max_heading_err_deg =
+      std::max(res.online_max_heading_err_deg, s.heading_err_rad * 180.0 / std::numbers::pi);
+}
+
+void finish_result(SimResult& res, const core::GraphMapper& graph, const core::Localizer& localizer) {
   const double n = static_cast<double>(std::max<std::size_t>(res.samples.size(), 1));
-  res.online_ate_rmse_m = std::sqrt(sq / n);
+  res.online_ate_rmse_m = std::sqrt(res.online_ate_rmse_m / n);
+  res.odom_ate_rmse_m = std::sqrt(res.odom_ate_rmse_m / n);
   // The trajectory as the graph places it now (the online estimates where it is off).
   double sq_c = 0.0;
   for (std::size_t i = 0; i < res.samples.size(); ++i) {
@@ -288,7 +274,6 @@ SimResult run_tour(const World& world, const Tour& tour, const SimParams& params
   res.loop_edges = graph.loop_edges();
   res.optimizations = graph.optimizations();
   res.graph_nodes = graph.graph().node_count();
-  res.odom_ate_rmse_m = std::sqrt(sq_odo / n);
   double alignment_rad = 0.0;
   res.ate_aligned_rmse_m = aligned_ate_rmse_m(res.samples, &alignment_rad, &SimSample::corrected);
   res.ate_alignment_deg = alignment_rad * 180.0 / std::numbers::pi;
@@ -300,6 +285,37 @@ SimResult run_tour(const World& world, const Tour& tour, const SimParams& params
   res.odometry_scale = localizer.odometry_translation_scale();
   res.odometry_rotation_scale = localizer.odometry_rotation_scale();
   res.odometry_rotation_per_m = localizer.odometry_rotation_per_m();
+}
+
+SimResult run_tour(const World& world, const Tour& tour, const SimParams& params, core::Localizer& localizer,
+                   const core::FeatureMap* fixed_map) {
+  SimResult res;
+  if (tour.waypoints.size() < 2) return res;
+  if (fixed_map != nullptr && localizer.params().update_map)
+    throw std::invalid_argument("run_tour: a fixed map needs a localizer with update_map off");
+  localizer.reset(tour_start(tour));
+  if (fixed_map != nullptr) localizer.mutable_map() = *fixed_map;
+  core::GraphMapperParams gp = params.graph;
+  if (fixed_map != nullptr) gp.enabled = false;  // a fixed map is not corrected
+  core::GraphMapper graph(gp);
+  res.samples.reserve(static_cast<std::size_t>(params.max_sim_s * 1e9 / static_cast<double>(params.urg.period_ns)) + 2);
+  const bool finished = drive_tour(
+      world, tour, params, urg_seed_of(params.seed), res.collided,
+      [&](const core::LaserScan& scan, const Pose2& truth, const Pose2& odom, double distance_m) {
+        const std::uint64_t a0 = rt::thread_allocations();
+        const auto t0 = std::chrono::steady_clock::now();
+        const core::LocalizationResult r = localizer.process(scan, odom);
+        const auto t1 = std::chrono::steady_clock::now();
+        res.allocations_in_localizer += rt::thread_allocations() - a0;
+        graph.after_scan(localizer, r);  // loop closure: may move the map and the pose
+        SimSample s = make_sample(scan, r, localizer, truth, odom, distance_m,
+                                  std::chrono::duration<double, std::micro>(t1 - t0).count());
+        add_online(res, s);
+        res.samples.push_back(s);
+        res.distance_m = distance_m;
+      });
+  res.tour_finished = finished;
+  finish_result(res, graph, localizer);
   return res;
 }
 

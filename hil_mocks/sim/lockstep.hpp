@@ -34,7 +34,16 @@ struct UrgParams {
   double noise_fraction = 0.01;   // sigma = noise_fraction * range
   double noise_min_m = 0.003;
   std::int64_t period_ns = 100'000'000;
+  // Time between beams in the geometry the scans carry: 0 for scan() (all beams from one pose);
+  // the exploration harness casts beam by beam at 100 ms / 1024 steps (motion skew) and sets it.
+  double beam_period_s = 0.0;
 };
+
+/// The URG-04LX's time between steps: one turn of 1024 steps in 100 ms.
+inline constexpr double kUrgBeamPeriod_s = 0.1 / 1024.0;
+
+/// Exact unicycle motion (an arc of length ds turning dth) from p.
+core::Pose2 unicycle_advance(const core::Pose2& p, double ds, double dth);
 
 struct FollowerParams {
   double v_max_mps = 0.5;
@@ -139,6 +148,10 @@ class UrgSimulator {
   UrgSimulator(const World& world, const UrgParams& params, std::uint32_t seed);
   /// [rt] One scan from T_world_laser, stamped stamp_ns.
   void scan(const core::Pose2& T_world_laser, std::int64_t stamp_ns, core::LaserScan& out);
+  /// [rt] A scan cast beam by beam as the laser moves: begin_scan() sets its header, beam() casts
+  /// beam i from the laser's pose at that beam's time and returns the true range (-1: no hit).
+  void begin_scan(std::int64_t stamp_ns, core::LaserScan& out);
+  double beam(const core::Pose2& T_world_laser, std::uint32_t i, core::LaserScan& out);
   core::ScanGeometry geometry() const;
 
  private:
@@ -164,6 +177,17 @@ std::unique_ptr<core::Localizer> make_localizer(const SimParams& params);
 /// receives the alignment's rotation.
 double aligned_ate_rmse_m(std::span<const SimSample> samples, double* rotation_rad = nullptr,
                           core::Pose2 SimSample::*pose = &SimSample::estimate);
+
+/// The simulated laser's noise seed for a run's seed.
+std::uint32_t urg_seed_of(std::uint32_t seed);
+/// One scan's figures from the localizer's result (the online estimate; corrected is set later).
+SimSample make_sample(const core::LaserScan& scan, const core::LocalizationResult& r, const core::Localizer& localizer,
+                      const core::Pose2& truth, const core::Pose2& odom, double distance_m, double latency_us);
+/// Adds a sample's online figures to res (call once per sample, before finish_result).
+void add_online(SimResult& res, const SimSample& s);
+/// The run's figures from its samples: the trajectory as the graph places it at the end (ATE,
+/// worst errors, alignment), the online ATE, the graph's and the localizer's figures.
+void finish_result(SimResult& res, const core::GraphMapper& graph, const core::Localizer& localizer);
 
 /// Runs the tour in lockstep: physics every physics_step_ns, a scan and a localizer step every
 /// urg.period_ns. The robot starts on the first waypoint facing the second; the localizer is reset

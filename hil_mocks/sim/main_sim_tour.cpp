@@ -4,6 +4,7 @@
 // robot's odometry error and the localizer's settings come from the config (default: sim.toml of
 // the config folder).
 //   sim-tour --tour NAME|FILE --out DIR [--seed N] [--config FILE]
+#include <algorithm>
 #include <charconv>
 #include <chrono>
 #include <cstdio>
@@ -15,6 +16,7 @@
 #include "firmware_host/config/config.hpp"
 #include "firmware_host/io/map_export.hpp"
 #include "firmware_host/io/run_outputs.hpp"
+#include "hil_mocks/sim/explore.hpp"
 #include "hil_mocks/sim/lockstep.hpp"
 #include "hil_mocks/world/free_space.hpp"
 #include "hil_mocks/world/tour.hpp"
@@ -23,8 +25,146 @@
 namespace fs = std::filesystem;
 using namespace splam;
 
+namespace {
+
+/// A world of the config folder by name, or a file.
+fs::path world_file(const std::string& arg) {
+  if (fs::exists(arg)) return arg;
+  return host::config_path("worlds/" + arg + ".json");
+}
+
+/// sim-tour --explore: the robot explores by itself; the run outputs of the contract.
+int run_explore(const std::string& world_arg, const std::string& out_arg, const std::string& config_arg,
+                std::uint32_t seed, double stop_at_s, double patrol_until_s, const std::string& explorer,
+                bool pure_area, bool verbose) {
+  try {
+    const auto wall0 = std::chrono::steady_clock::now();
+    const fs::path world_path = world_file(world_arg);
+    const hil::World world = hil::World::load_file(world_path);
+    const fs::path config_file = config_arg.empty() ? host::config_path("sim.toml") : fs::path(config_arg);
+    const host::SplamConfig config = host::load_config(config_file);
+    hil::sim::ExploreParams ep;
+    ep.sim = hil::sim::sim_params(config.sim, config.features, config.localization, config.map, seed);
+    ep.sim.graph = config.graph;
+    ep.planner = host::planner_params(config);
+    if (patrol_until_s > 0.0) ep.planner.patrol_until_s = patrol_until_s;
+    if (pure_area) ep.planner.localization_aware = false;
+    ep.control = config.control;
+    ep.explorer = explorer == "frontier" ? hil::sim::ExplorerKind::kFrontier : hil::sim::ExplorerKind::kSrt;
+    ep.stop_at_s = stop_at_s;
+    ep.verbose_events = verbose;
+    ep.motion_skew = std::getenv("SPLAM_SIM_NO_SKEW") == nullptr;  // experiments: scans from one pose
+    // Exploring ends by itself; the limit only stops a run that cannot finish.
+    ep.sim.max_sim_s = std::max(7200.0, ep.planner.patrol_until_s + 1800.0);
+    auto loc = hil::sim::make_localizer(ep.sim);
+    const hil::sim::ExploreResult x = hil::sim::run_exploration(world, ep, *loc);
+    const hil::sim::SimResult& r = x.sim;
+
+    const fs::path out = out_arg;
+    fs::create_directories(out);
+    std::string err;
+    host::io::EventLog events;
+    if (!events.open(out / "events.log", err)) throw std::runtime_error(err);
+    events.event(0.0, "started exploring " + world_path.string() + " with " + config_file.string() + ", seed " +
+                          std::to_string(seed) + ", explorer " + explorer + (pure_area ? " (new area alone)" : ""));
+    for (const auto& e : x.events) events.event(e.t_s, e.text);
+    events.event(x.end_s, x.exploration_complete ? "exploration complete; stopped" : "stopped before exploration completed");
+
+    std::vector<host::io::TrajectoryRow> rows;
+    host::io::SvgLayers layers;
+    std::vector<core::Pose2> est;
+    std::vector<double> latency;
+    for (const auto& smp : r.samples) {
+      host::io::TrajectoryRow row;
+      row.t_s = smp.t_s;
+      row.est = smp.corrected;
+      row.odo = smp.odom;
+      row.has_truth = true;
+      row.truth = smp.truth;
+      row.matched = smp.matched;
+      row.quality = smp.quality;
+      rows.push_back(row);
+      layers.estimated_path.push_back(smp.corrected.translation());
+      layers.odometry_path.push_back(smp.odom.translation());
+      layers.true_path.push_back(smp.truth.translation());
+      est.push_back(smp.corrected);
+      latency.push_back(smp.latency_us);
+    }
+    layers.srt_edges = x.tree_edges;
+    for (const auto& e : world.elements()) layers.world_walls.push_back(e.outline);
+    layers.title = world.name() + " explored (" + explorer + ", seed " + std::to_string(seed) + ")";
+    const auto splines = host::io::export_map(loc->map());
+    if (!host::io::write_trajectory_csv(out / "trajectory.csv", rows, err) ||
+        !host::io::write_map_json(out / "map.json", splines, err) ||
+        !host::io::write_map_svg(out / "map.svg", splines, layers, err) ||
+        !host::io::write_occupancy_map(out / "map", splines, est, {}, err))
+      throw std::runtime_error(err);
+
+    std::size_t low = 0;
+    for (const auto& smp : r.samples) low += smp.quality < ep.control.min_quality ? 1 : 0;
+    host::io::RunSummary sm;
+    sm.mode = "sim";
+    sm.input = world_path.string();
+    sm.scans = r.samples.size();
+    sm.distance_m = r.distance_m;
+    sm.duration_s = x.end_s;
+    sm.features = r.features;
+    sm.srt_nodes = x.srt_nodes;
+    sm.latency_us = host::io::percentiles(latency);
+    sm.allocations_after_init = r.allocations_in_localizer;
+    sm.extra["explorer"] = explorer;
+    sm.extra["localization_aware"] = ep.planner.localization_aware;
+    sm.extra["coverage"] = x.coverage;
+    sm.extra["exploration_complete"] = x.exploration_complete;
+    sm.extra["collisions"] = x.collisions;
+    sm.extra["time_to_95_s"] = x.time_to_95_s;
+    sm.extra["path_to_95_m"] = x.path_to_95_m;
+    sm.extra["ate_rmse_m"] = r.ate_rmse_m;
+    sm.extra["odom_ate_rmse_m"] = r.odom_ate_rmse_m;
+    sm.extra["online_ate_rmse_m"] = r.online_ate_rmse_m;
+    sm.extra["online_max_heading_err_deg"] = r.online_max_heading_err_deg;
+    sm.extra["max_pos_err_m"] = r.max_pos_err_m;
+    sm.extra["max_heading_err_deg"] = r.max_heading_err_deg;
+    sm.extra["low_quality_fraction"] = r.samples.empty() ? 0.0 : static_cast<double>(low) / r.samples.size();
+    sm.extra["safety_stop_cycles"] = x.safety_stops;
+    sm.extra["tree_full"] = x.tree_full;
+    sm.extra["plans"] = x.plans;
+    sm.extra["commands"] = x.commands;
+    sm.extra["command_hash"] = std::to_string(x.command_hash);
+    sm.extra["kidnaps"] = 0;
+    sm.extra["relocalized"] = 0;
+    sm.extra["relocalization_s"] = nlohmann::json::array();
+    sm.extra["kidnaps_detected"] = 0;
+    sm.extra["kidnap_detection_s"] = nlohmann::json::array();
+    sm.extra["false_kidnap_detections"] = 0;
+    sm.extra["loop_closures"] = r.loop_edges;
+    sm.extra["false_loop_closures"] = 0;
+    sm.extra["loop_optimizations"] = r.optimizations;
+    sm.extra["prediction_only_scans"] = r.prediction_only;
+    sm.extra["seed"] = seed;
+    sm.extra["config"] = config_file.string();
+    sm.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
+    if (!host::io::write_summary_json(out / "summary.json", sm, err)) throw std::runtime_error(err);
+    std::printf("%s: explorer %s seed %u coverage %.4f complete %d collisions %d nodes %d ate_rmse_m %.4f "
+                "odom_ate_rmse_m %.3f online_max_heading_err_deg %.2f time_to_95_s %.1f path_to_95_m %.1f "
+                "duration_s %.1f distance_m %.1f low_quality %.4f wall_s %.1f\n",
+                world.name().c_str(), explorer.c_str(), seed, x.coverage, x.exploration_complete ? 1 : 0,
+                x.collisions, x.srt_nodes, r.ate_rmse_m, r.odom_ate_rmse_m, r.online_max_heading_err_deg,
+                x.time_to_95_s, x.path_to_95_m, x.end_s, r.distance_m,
+                r.samples.empty() ? 0.0 : static_cast<double>(low) / r.samples.size(), sm.wall_s);
+    return (x.exploration_complete || stop_at_s > 0.0) && x.collisions == 0 ? 0 : 1;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "sim-tour: %s\n", e.what());
+    return 1;
+  }
+}
+
+}  // namespace
+
 int main(int argc, char** argv) {
-  std::string tour_arg, out_arg, config_arg, scan_log_arg;
+  std::string tour_arg, out_arg, config_arg, scan_log_arg, world_arg, explorer_arg = "srt";
+  bool explore = false, pure_area = false, verbose = false;
+  double patrol_until_s = 0.0;
   std::uint32_t seed = 1;
   bool map_from_truth = false;
   double stop_at_s = -1.0;
@@ -52,11 +192,40 @@ int main(int argc, char** argv) {
         std::fprintf(stderr, "sim-tour: --stop-at takes a positive number of seconds, not '%s'\n", v.c_str());
         return 2;
       }
+    } else if (a == "--explore") {
+      explore = true;
+    } else if (a == "--world" && i + 1 < argc) {
+      world_arg = argv[++i];
+    } else if (a == "--explorer" && i + 1 < argc) {
+      explorer_arg = argv[++i];
+      if (explorer_arg != "srt" && explorer_arg != "frontier") {
+        std::fprintf(stderr, "sim-tour: --explorer is srt or frontier, not '%s'\n", explorer_arg.c_str());
+        return 2;
+      }
+    } else if (a == "--verbose") {
+      verbose = true;
+    } else if (a == "--pure-area") {
+      pure_area = true;
+    } else if (a == "--patrol-until" && i + 1 < argc) {
+      const std::string v = argv[++i];
+      char* end = nullptr;
+      patrol_until_s = std::strtod(v.c_str(), &end);
+      if (end == v.c_str() || *end != '\0' || !(patrol_until_s > 0.0)) {
+        std::fprintf(stderr, "sim-tour: --patrol-until takes a positive number of seconds, not '%s'\n", v.c_str());
+        return 2;
+      }
     } else if (a == "--map-from-truth") {
       map_from_truth = true;
     } else if (a == "--help" || a == "-h") {
       std::puts("usage: sim-tour --tour NAME|FILE --out DIR [--seed N] [--config FILE] [--scan-log FILE]\n"
                 "                [--map-from-truth] [--stop-at S]\n"
+                "       sim-tour --explore [--world NAME|FILE] --out DIR [--seed N] [--config FILE]\n"
+                "                [--patrol-until S] [--explorer srt|frontier] [--pure-area] [--stop-at S] [--verbose]\n"
+                "  --explore: the robot explores the world by itself (the SRT planner and the controller\n"
+                "  of [planner] and [control]) until it is explored, then returns to the start and stops;\n"
+                "  --patrol-until S drives between tree nodes until S s; --explorer frontier runs the\n"
+                "  nearest-frontier baseline instead; --pure-area scores SRT candidates by new area alone.\n"
+                "  NAME is a world of the config folder (default corridors)\n"
                 "  NAME is a tour of the config folder (config/tours/NAME.json), e.g. corridors-tour\n"
                 "  FILE: the simulated robot's config (default sim.toml of the config folder): odometry\n"
                 "  error from [sim.odometry], the localizer from [features], [localization] and [map]\n"
@@ -70,6 +239,14 @@ int main(int argc, char** argv) {
       std::fprintf(stderr, "sim-tour: unknown argument '%s' (see --help)\n", a.c_str());
       return 2;
     }
+  }
+  if (explore) {
+    if (out_arg.empty()) {
+      std::fputs("sim-tour: --explore needs --out (see --help)\n", stderr);
+      return 2;
+    }
+    return run_explore(world_arg.empty() ? "corridors" : world_arg, out_arg, config_arg, seed, stop_at_s,
+                       patrol_until_s, explorer_arg, pure_area, verbose);
   }
   if (tour_arg.empty() || out_arg.empty()) {
     std::fputs("sim-tour: --tour and --out are required (see --help)\n", stderr);
