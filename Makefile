@@ -23,7 +23,7 @@ else
 endif
 CTEST_FLAGS += --output-on-failure --timeout 900 -j $(JOBS)
 
-.PHONY: logs all deps configure build test bench demo clean
+.PHONY: logs all deps configure build test bench demo eval clean
 
 all: build
 
@@ -56,6 +56,12 @@ demo: build
 # land in $(BUILD_DIR)/runs/maps. firmware_host/eval/maps/ keeps the copies the README quotes.
 logs: build
 	@bash firmware_host/scripts/run_all_logs.sh $(BUILD_DIR)/runs
+
+# Seed sweeps and long runs (not in make test): exploration over seeds 1-10 in every world, with
+# the localization-aware scoring and with new-area scoring alone; the table lands in
+# $(BUILD_DIR)/eval/explore/table.md. SEEDS="1 2" WORLDS="office" narrow it.
+eval: build
+	@bash firmware_host/scripts/eval_explore.sh $(BUILD_DIR) "$(or $(SEEDS),1 2 3 4 5 6 7 8 9 10)" "$(or $(WORLDS),corridors rotunda office twin-wards atrium)"
 
 clean:
 	rm -rf build build-asan build-tsan

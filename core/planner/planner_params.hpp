@@ -38,6 +38,8 @@ struct PlannerParams {
   int max_failed_draws = 40;         // draws at a node before it counts as exhausted
   double free_arc_bias = 0.9;        // share of draws aimed at the free arcs (the rest uniform)
   double min_free_arc_rad = 0.07;    // free arcs narrower than this (4 degrees) are noise
+  double jump_free_m = 1.0;          // an occlusion edge (the nearest return this much farther in
+                                     // the next direction) makes the farther side a frontier; 0: off
   double covered_tolerance_m = 0.10; // a point this far inside another LSR counts as covered
   int capacity = 4000;               // nodes; when full the tree stops growing and says so
   int candidates_per_step = 6;       // valid candidates drawn and scored before one is chosen

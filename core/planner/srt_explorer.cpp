@@ -10,6 +10,8 @@ namespace splam::core {
 namespace {
 constexpr double kPi = std::numbers::pi;
 constexpr double kSample_m = 0.1;  // segment checks
+constexpr double kOutward = 0.95;       // candidates searched out to this share of the extent ...
+constexpr double kOutwardStep_m = 0.2;  // ... in steps of this
 constexpr int kCentreSteps = 8;      // a candidate slides up to 0.8 m sideways ...
 constexpr double kCentreStep_m = 0.1;  // ... in steps of this
 }  // namespace
@@ -395,11 +397,23 @@ int SrtExplorer::plan_candidates(int from, const Pose2& T_map_base, const Featur
     const double jitter = (uniform() - 0.5) * bin_rad;
     if (!tree_.bin_seen(from, b)) continue;
     const double a = tree_.bin_angle_map(from, b) + jitter;
-    const double r = params_.step_fraction * tree_.range(from, b);
-    if (r < params_.min_step_m) continue;
-    Vec2 q = c + r * Vec2(std::cos(a), std::sin(a));
-    q = centred(from, q);
-    if (tree_.covering_node(q, from, 0.0) >= 0) continue;  // inside another LSR: explored
+    const Vec2 dir(std::cos(a), std::sin(a));
+    const double extent = tree_.range(from, b);
+    const double r0 = params_.step_fraction * extent;
+    if (r0 < params_.min_step_m) continue;
+    // The candidate at step_fraction of the extent, or where another LSR covers that, the first
+    // point farther out along the same ray that none covers (still inside this node's LSR): the
+    // near part of a free arc's direction is often inside the parent's LSR.
+    Vec2 q;
+    bool found = false;
+    for (double r = r0; r <= kOutward * extent; r += kOutwardStep_m) {
+      q = centred(from, c + r * dir);
+      if (tree_.covering_node(q, from, 0.0) < 0) {
+        found = true;
+        break;
+      }
+    }
+    if (!found) continue;  // explored in that direction
     if (params_.boundary.vertices.size() >= 3 && !params_.boundary.contains(q)) continue;
     bool in_zone = false;
     for (const Polygon2& z : params_.keep_out) in_zone = in_zone || z.contains(q);

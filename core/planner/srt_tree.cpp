@@ -57,6 +57,7 @@ SrtTree::SrtTree(const PlannerParams& params) : params_(params) {
   node_cx_.assign(cap, 0);
   node_cy_.assign(cap, 0);
   mark_.assign(cap, 0);
+  jump_.assign(static_cast<std::size_t>(bins_), 0);
   cell_m_ = std::max(0.5, params_.perception_radius_m);
 }
 
@@ -191,6 +192,23 @@ void SrtTree::finish_node(int node) {
     ball = std::min(ball, ranges_[k]);
   }
   if (!std::isfinite(ball)) ball = 0.0f;
+  // Occlusion edges: where the nearest return jumps back by more than jump_free_m from one bin to
+  // the next (a door seen from the side, the far side of a column), the space behind the nearer
+  // return is unseen: the farther bin's boundary is a frontier too.
+  if (params_.jump_free_m > 0.0) {
+    for (int b = 0; b < bins_; ++b) {
+      const int c = (b + 1) % bins_;
+      const std::size_t kb = idx(node, b), kc = idx(node, c);
+      if ((flags_[kb] & kSeen) == 0 || (flags_[kc] & kSeen) == 0) continue;
+      const double rb = std::min<double>(raw_min_[kb], rp), rc = std::min<double>(raw_min_[kc], rp);
+      if (rc > rb + params_.jump_free_m && ranges_[kc] > params_.min_step_m) jump_[static_cast<std::size_t>(c)] = 1;
+      if (rb > rc + params_.jump_free_m && ranges_[kb] > params_.min_step_m) jump_[static_cast<std::size_t>(b)] = 1;
+    }
+    for (int b = 0; b < bins_; ++b) {
+      if (jump_[static_cast<std::size_t>(b)] != 0) flags_[idx(node, b)] |= kFree;
+      jump_[static_cast<std::size_t>(b)] = 0;
+    }
+  }
   nd.ball_m = ball;
   float reach = 0.0f;
   if (params_.lsr == LsrShape::kBall) {

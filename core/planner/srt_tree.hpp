@@ -54,8 +54,8 @@ class SrtTree {
   double bin_angle_map(int node, int b) const;
   int bin_of(int node, double angle_map_rad) const;
   bool bin_seen(int node, int b) const { return (flags_[idx(node, b)] & kSeen) != 0; }
-  /// A bin whose beams met nothing within the perception radius (the LSR's boundary there is not
-  /// an obstacle: a frontier unless another LSR covers it).
+  /// A bin whose beams met nothing within the perception radius, or the far side of an occlusion
+  /// edge (the LSR's boundary there is not an obstacle: a frontier unless another LSR covers it).
   bool bin_free(int node, int b) const { return (flags_[idx(node, b)] & kFree) != 0; }
 
   /// [rt] Is p (map frame) inside the node's LSR by more than tol_m?
@@ -100,6 +100,7 @@ class SrtTree {
   std::vector<float> ranges_;      // capacity x bins: the LSR (while perceiving: the disk constraint)
   std::vector<float> raw_min_;     // capacity x bins: nearest return per bin (while perceiving)
   std::vector<std::uint8_t> flags_;
+  std::vector<std::uint8_t> jump_;  // finish_node(): occlusion edges found
   // Spatial index: hash of the node's grid cell -> singly linked list of nodes.
   std::vector<std::int32_t> head_, next_;
   std::vector<std::int64_t> node_cx_, node_cy_;

@@ -33,6 +33,7 @@ void read_section(TableReader& t, core::PlannerParams& p) {
   t.get("max_failed_draws", p.max_failed_draws, 1, 100000);
   t.get("free_arc_bias", p.free_arc_bias, 0.0, 1.0);
   t.get("min_free_arc_rad", p.min_free_arc_rad, 0.0, 6.3);
+  t.get("jump_free_m", p.jump_free_m, 0.0, 30.0);
   t.get("covered_tolerance_m", p.covered_tolerance_m, 0.0, 5.0);
   t.get("capacity", p.capacity, 2, 10'000'000);
   t.get("candidates_per_step", p.candidates_per_step, 1, 1000);

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <bit>
 #include <chrono>
+#include <cstdlib>
 #include <cmath>
 #include <memory>
 #include <numbers>
@@ -200,7 +201,7 @@ ExploreResult run_exploration(const World& world, const ExploreParams& P, core::
     const std::uint64_t a0 = rt::thread_allocations();
     const auto t0 = std::chrono::steady_clock::now();
     const core::LocalizationResult r =
-        P.motion_skew ? localizer.process(*scan, odom_beam0, odom_last) : localizer.process(*scan, odom_beam0);
+        P.motion_skew && !std::getenv("SPLAM_SIM_NO_DESKEW") ? localizer.process(*scan, odom_beam0, odom_last) : localizer.process(*scan, odom_beam0);
     const auto t1 = std::chrono::steady_clock::now();
     res.sim.allocations_in_localizer += rt::thread_allocations() - a0;
     graph.after_scan(localizer, r);

@@ -86,3 +86,40 @@ TEST_CASE("explore: every goal segment keeps the robot disk off the walls", "[ex
   CHECK(segments > 10);
   CHECK(bad == 0);
 }
+
+TEST_CASE("explore: the same seed gives the same tree, commands and trajectory; another seed another tree",
+          "[explore]") {
+  const hil::World world = world_of("office");
+  auto run = [&](std::uint32_t seed) {
+    auto p = params_of(seed);
+    p.stop_at_s = 150.0;
+    std::vector<core::Vec2> nodes;
+    p.on_scan = [&](const core::SrtExplorer& x, const core::Pose2&, double) {
+      if (x.tree().size() > static_cast<int>(nodes.size()) && x.tree().node(x.tree().size() - 1).finished)
+        nodes.push_back(x.tree().node(x.tree().size() - 1).T_map_node.translation());
+    };
+    auto loc = hil::sim::make_localizer(p.sim);
+    auto r = hil::sim::run_exploration(world, p, *loc);
+    return std::make_pair(r, nodes);
+  };
+  const auto [a, na] = run(1);
+  const auto [b, nb] = run(1);
+  const auto [c, nc] = run(2);
+  REQUIRE(na.size() >= 4);
+  CHECK(a.command_hash == b.command_hash);
+  CHECK(a.commands == b.commands);
+  REQUIRE(na.size() == nb.size());
+  for (std::size_t i = 0; i < na.size(); ++i) CHECK(na[i] == nb[i]);
+  REQUIRE(a.sim.samples.size() == b.sim.samples.size());
+  bool same = true;
+  for (std::size_t i = 0; i < a.sim.samples.size(); ++i) {
+    const auto& s = a.sim.samples[i].corrected;
+    const auto& t = b.sim.samples[i].corrected;
+    same = same && s.x_m == t.x_m && s.y_m == t.y_m && s.th_rad == t.th_rad;
+  }
+  CHECK(same);
+  // Another seed: another tree (the first node already differs).
+  CHECK(c.command_hash != a.command_hash);
+  REQUIRE(nc.size() >= 2);
+  CHECK((nc[1] - na[1]).norm() > 0.01);
+}
