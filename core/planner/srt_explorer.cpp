@@ -200,7 +200,10 @@ void SrtExplorer::on_goal_result(bool reached, const Pose2& T_map_base) {
 }
 
 void SrtExplorer::stop() {
-  if (state_ != ExplorerState::kStopped) resume_state_ = state_ == ExplorerState::kTurning ? ExplorerState::kPerceiving : ExplorerState::kPlanning;
+  // A node being perceived (or turned at) is finished on resuming, not lost.
+  if (state_ != ExplorerState::kStopped)
+    resume_state_ = state_ == ExplorerState::kTurning || state_ == ExplorerState::kPerceiving ? ExplorerState::kPerceiving
+                                                                                               : ExplorerState::kPlanning;
   goal_.kind = MotionGoal::Kind::kNone;
   state_ = ExplorerState::kStopped;
 }

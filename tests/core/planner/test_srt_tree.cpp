@@ -2,6 +2,7 @@
 // LSRs, keep-out zones, the spatial index and tree paths.
 #include <catch2/catch.hpp>
 
+#include <cmath>
 #include <memory>
 
 #include "core/planner/srt_tree.hpp"
@@ -103,7 +104,8 @@ TEST_CASE("keep-out zones and the boundary clip the LSR and are never frontiers"
   test::add_box(walls, 0.0, 0.0, 30.0, 2.0);
   const int n = perceive(t, walls, {3.0, 1.0, 0.0}, -1);
   const int east = t.bin_of(n, 0.0);
-  CHECK(t.range(n, east) <= 2.0 - (p.robot_radius_m + p.safety_margin_m) + 1e-4);
+  // The bin's centre is at 1 degree: 2 / cos(1 deg) - clear.
+  CHECK(t.range(n, east) <= 2.0 / std::cos(t.bin_angle_map(n, east)) - (p.robot_radius_m + p.safety_margin_m) + 1e-4);
   CHECK_FALSE(t.bin_free(n, east));
   CHECK_FALSE(t.in_lsr(n, {5.5, 1.0}));
 }
