@@ -18,30 +18,14 @@
 #include "core/localization/localizer.hpp"
 #include "firmware_host/config/config.hpp"
 #include "hil_mocks/world/world.hpp"
+#include "tests/bench/bench_timing.hpp"
 
 using namespace splam::core;
 
 namespace {
 
-// CPU time of this thread: on a shared, loaded machine the wall-clock p99 measures the other
-// processes; both are reported.
-double thread_cpu_us() {
-  timespec ts{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-  return ts.tv_sec * 1e6 + ts.tv_nsec * 1e-3;
-}
-
-void report(benchmark::State& state, std::vector<double>& wall, std::vector<double>& cpu) {
-  std::sort(wall.begin(), wall.end());
-  std::sort(cpu.begin(), cpu.end());
-  const auto p = [](const std::vector<double>& v, double q) {
-    return v[std::min(v.size() - 1, static_cast<std::size_t>(q * static_cast<double>(v.size())))];
-  };
-  state.counters["median_us"] = p(wall, 0.5);
-  state.counters["p99_us"] = p(wall, 0.99);
-  state.counters["cpu_median_us"] = p(cpu, 0.5);
-  state.counters["cpu_p99_us"] = p(cpu, 0.99);
-}
+using splam::bench::report;
+using splam::bench::thread_cpu_us;
 
 // The robot's configuration, read once (the laser at the base centre: the scans here are ray cast
 // from the pose itself; the mount does not change the cost).

@@ -19,6 +19,7 @@
 #include "core/map/feature_map.hpp"
 #include "core/planner/srt_explorer.hpp"
 #include "core/planner/srt_tree.hpp"
+#include "tests/bench/bench_timing.hpp"
 #include "tests/core/planner/scan_maker.hpp"
 
 using namespace splam::core;
@@ -26,23 +27,8 @@ using splam::test::Wall;
 
 namespace {
 
-double thread_cpu_us() {
-  timespec ts{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-  return ts.tv_sec * 1e6 + ts.tv_nsec * 1e-3;
-}
-
-void report(benchmark::State& state, std::vector<double>& wall, std::vector<double>& cpu) {
-  std::sort(wall.begin(), wall.end());
-  std::sort(cpu.begin(), cpu.end());
-  const auto p = [](const std::vector<double>& v, double q) {
-    return v[std::min(v.size() - 1, static_cast<std::size_t>(q * static_cast<double>(v.size())))];
-  };
-  state.counters["median_us"] = p(wall, 0.5);
-  state.counters["p99_us"] = p(wall, 0.99);
-  state.counters["cpu_median_us"] = p(cpu, 0.5);
-  state.counters["cpu_p99_us"] = p(cpu, 0.99);
-}
+using splam::bench::report;
+using splam::bench::thread_cpu_us;
 
 constexpr double kRoomW_m = 6.0, kRoomH_m = 5.0, kDoor_m = 1.2;
 
