@@ -33,6 +33,42 @@ fs::path world_file(const std::string& arg) {
   return host::config_path("worlds/" + arg + ".json");
 }
 
+/// The contract's files of a simulated run from its samples, the trajectory as the pose graph
+/// places it (the online estimate without one): trajectory.csv, map.json, map.svg (the world's
+/// walls and `layers`' tree and title added to the paths), map.pgm/map.yaml. Returns the
+/// per-scan latencies (summary.json's latency_us). Throws on a write error.
+std::vector<double> write_run_files(const fs::path& out, const std::vector<hil::sim::SimSample>& samples,
+                                    const hil::World& world, const core::FeatureMap& map, host::io::SvgLayers layers) {
+  std::vector<host::io::TrajectoryRow> rows;
+  std::vector<core::Pose2> est;
+  std::vector<double> latency;
+  for (const auto& smp : samples) {
+    host::io::TrajectoryRow row;
+    row.t_s = smp.t_s;
+    row.est = smp.corrected;
+    row.odo = smp.odom;
+    row.has_truth = true;
+    row.truth = smp.truth;
+    row.matched = smp.matched;
+    row.quality = smp.quality;
+    rows.push_back(row);
+    layers.estimated_path.push_back(smp.corrected.translation());
+    layers.odometry_path.push_back(smp.odom.translation());
+    layers.true_path.push_back(smp.truth.translation());
+    est.push_back(smp.corrected);
+    latency.push_back(smp.latency_us);
+  }
+  for (const auto& e : world.elements()) layers.world_walls.push_back(e.outline);
+  const auto splines = host::io::export_map(map);
+  std::string err;
+  if (!host::io::write_trajectory_csv(out / "trajectory.csv", rows, err) ||
+      !host::io::write_map_json(out / "map.json", splines, err) ||
+      !host::io::write_map_svg(out / "map.svg", splines, layers, err) ||
+      !host::io::write_occupancy_map(out / "map", splines, est, {}, err))
+    throw std::runtime_error(err);
+  return latency;
+}
+
 /// sim-tour --explore: the robot explores by itself; the run outputs of the contract.
 int run_explore(const std::string& world_arg, const std::string& out_arg, const std::string& config_arg,
                 std::uint32_t seed, double stop_at_s, double patrol_until_s, const std::string& explorer,
@@ -70,35 +106,10 @@ int run_explore(const std::string& world_arg, const std::string& out_arg, const 
     for (const auto& e : x.events) events.event(e.t_s, e.text);
     events.event(x.end_s, x.exploration_complete ? "exploration complete; stopped" : "stopped before exploration completed");
 
-    std::vector<host::io::TrajectoryRow> rows;
     host::io::SvgLayers layers;
-    std::vector<core::Pose2> est;
-    std::vector<double> latency;
-    for (const auto& smp : r.samples) {
-      host::io::TrajectoryRow row;
-      row.t_s = smp.t_s;
-      row.est = smp.corrected;
-      row.odo = smp.odom;
-      row.has_truth = true;
-      row.truth = smp.truth;
-      row.matched = smp.matched;
-      row.quality = smp.quality;
-      rows.push_back(row);
-      layers.estimated_path.push_back(smp.corrected.translation());
-      layers.odometry_path.push_back(smp.odom.translation());
-      layers.true_path.push_back(smp.truth.translation());
-      est.push_back(smp.corrected);
-      latency.push_back(smp.latency_us);
-    }
     layers.srt_edges = x.tree_edges;
-    for (const auto& e : world.elements()) layers.world_walls.push_back(e.outline);
     layers.title = world.name() + " explored (" + explorer + ", seed " + std::to_string(seed) + ")";
-    const auto splines = host::io::export_map(loc->map());
-    if (!host::io::write_trajectory_csv(out / "trajectory.csv", rows, err) ||
-        !host::io::write_map_json(out / "map.json", splines, err) ||
-        !host::io::write_map_svg(out / "map.svg", splines, layers, err) ||
-        !host::io::write_occupancy_map(out / "map", splines, est, {}, err))
-      throw std::runtime_error(err);
+    std::vector<double> latency = write_run_files(out, r.samples, world, loc->map(), layers);
 
     std::size_t low = 0;
     for (const auto& smp : r.samples) low += smp.quality < ep.control.min_quality ? 1 : 0;
@@ -299,38 +310,14 @@ int main(int argc, char** argv) {
       events.event(r.samples.empty() ? 0.0 : r.samples.back().t_s,
                    r.tour_finished ? "tour finished" : "tour not finished (time limit)");
 
-      std::vector<host::io::TrajectoryRow> rows;
-      host::io::SvgLayers layers;
-      std::vector<core::Pose2> est;
       hil::FreeSpace free_space = hil::FreeSpace::compute(world);
       hil::CoverageTracker coverage(free_space);
-      std::vector<double> latency;
       const auto g = hil::sim::UrgSimulator(world, params.urg, 0).geometry();
-      for (const auto& s : r.samples) {
-        host::io::TrajectoryRow row;
-        row.t_s = s.t_s;
-        row.est = s.corrected;  // as the pose graph places it (the online estimate without one)
-        row.odo = s.odom;
-        row.has_truth = true;
-        row.truth = s.truth;
-        row.matched = s.matched;
-        row.quality = s.quality;
-        rows.push_back(row);
-        layers.estimated_path.push_back(s.corrected.translation());
-        layers.odometry_path.push_back(s.odom.translation());
-        layers.true_path.push_back(s.truth.translation());
-        est.push_back(s.corrected);
-        latency.push_back(s.latency_us);
-        coverage.add_scan(world, s.truth, g.angle_min_rad, g.angle_step_rad, params.urg.beams, params.urg.range_max_m);
-      }
-      for (const auto& e : world.elements()) layers.world_walls.push_back(e.outline);
+      for (const auto& smp : r.samples)
+        coverage.add_scan(world, smp.truth, g.angle_min_rad, g.angle_step_rad, params.urg.beams, params.urg.range_max_m);
+      host::io::SvgLayers layers;
       layers.title = tour_path.filename().string();
-      const auto splines = host::io::export_map(loc->map());
-      if (!host::io::write_trajectory_csv(out / "trajectory.csv", rows, err) ||
-          !host::io::write_map_json(out / "map.json", splines, err) ||
-          !host::io::write_map_svg(out / "map.svg", splines, layers, err) ||
-          !host::io::write_occupancy_map(out / "map", splines, est, {}, err))
-        throw std::runtime_error(err);
+      std::vector<double> latency = write_run_files(out, r.samples, world, loc->map(), layers);
 
       host::io::RunSummary s;
       s.mode = "sim";
