@@ -234,23 +234,20 @@ void Localizer::push_record(const LocalizationResult& r, std::int64_t stamp_ns, 
 }
 
 LocalizationResult Localizer::process(const LaserScan& scan, const Pose2& T_odom_base) {
-  ws_->geometry = scan.geometry;
-  ws_->beam_count = scan.beam_count;
-  ws_->have_geometry = true;
-  ws_->scan = &scan;
-  extractor_.extract(scan, Pose2{}, interlace_motion(scan, T_odom_base), *features_);
-  const LocalizationResult r = run(*features_, T_odom_base, nullptr);
-  ws_->scan = nullptr;
-  return r;
+  return process_swept(scan, T_odom_base, Pose2{});
 }
 
 LocalizationResult Localizer::process(const LaserScan& scan, const Pose2& T_odom_base, const Pose2& T_odom_base_last) {
+  // The laser's motion over the sweep, in its frame at the first beam.
+  return process_swept(scan, T_odom_base,
+                       params_.T_base_laser.inverse() * between(T_odom_base, T_odom_base_last) * params_.T_base_laser);
+}
+
+LocalizationResult Localizer::process_swept(const LaserScan& scan, const Pose2& T_odom_base, const Pose2& sweep) {
   ws_->geometry = scan.geometry;
   ws_->beam_count = scan.beam_count;
   ws_->have_geometry = true;
   ws_->scan = &scan;
-  // The laser's motion over the sweep, in its frame at the first beam.
-  const Pose2 sweep = params_.T_base_laser.inverse() * between(T_odom_base, T_odom_base_last) * params_.T_base_laser;
   extractor_.extract(scan, sweep, interlace_motion(scan, T_odom_base), *features_);
   const LocalizationResult r = run(*features_, T_odom_base, nullptr);
   ws_->scan = nullptr;

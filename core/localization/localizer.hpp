@@ -238,6 +238,8 @@ class Localizer {
   struct Observation;
   struct Workspace;
 
+  /// process() with the laser's motion over the sweep (identity: none).
+  LocalizationResult process_swept(const LaserScan& scan, const Pose2& T_odom_base, const Pose2& sweep);
   LocalizationResult run(const FeatureSet& fs, const Pose2& T_odom_base, const Pose2* known_pose);
   void predict(const Pose2& T_odom_base, Pose2& T_pred, Eigen::Matrix3d& P_pred) const;
   /// Motion-noise covariance of an odometry increment (x, y, th).
