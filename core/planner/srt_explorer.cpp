@@ -54,14 +54,13 @@ double SrtExplorer::uniform() {
   return static_cast<double>(z >> 11) * (1.0 / 9007199254740992.0);
 }
 
-void SrtExplorer::reset(const Pose2& T_map_base, std::uint64_t seed) {
+void SrtExplorer::reset(std::uint64_t seed) {
   tree_.clear();
   rng_ = seed * 0x2545F4914F6CDD1Dull + 0x1234567ull;
   current_ = -1;
   perceiving_ = -1;
   node_scans_ = 0;
   complete_ = tree_full_ = false;
-  start_ = T_map_base;
   goal_ = MotionGoal{};
   stats_ = PlanStats{};
   plans_ = 0;
@@ -111,7 +110,7 @@ void SrtExplorer::on_scan(const LaserScan& scan, const Pose2& T_map_base, const 
       tree_.finish_node(perceiving_);
       current_ = perceiving_;
       perceiving_ = -1;
-      plan(T_map_base, map, t_s);
+      plan(map, t_s);
       return;
     }
     case ExplorerState::kTurning:
@@ -120,10 +119,10 @@ void SrtExplorer::on_scan(const LaserScan& scan, const Pose2& T_map_base, const 
       ++node_scans_;
       return;
     case ExplorerState::kPlanning:
-      plan(T_map_base, map, t_s);
+      plan(map, t_s);
       return;
     case ExplorerState::kPatrolling:
-      if (goal_.kind == MotionGoal::Kind::kNone) plan(T_map_base, map, t_s);
+      if (goal_.kind == MotionGoal::Kind::kNone) plan(map, t_s);
       return;
     default:
       return;
@@ -312,7 +311,7 @@ double SrtExplorer::expected_gain_m2(const Vec2& c, double heading_rad, std::spa
   const double dphi = params_.fov_rad / nb, dr = params_.gain_sample_m;
   double area = 0.0;
   for (int k = 0; k < nb; ++k) {
-    const double a = heading_rad - 0.5 * params_.fov_rad + params_.fov_rad * (k + 0.5) / nb;
+    const double a = loc_.beam_angle(Pose2{c.x(), c.y(), heading_rad}, k);
     const Vec2 d(std::cos(a), std::sin(a));
     const double r_end = std::min<double>(hit_range[static_cast<std::size_t>(k)], params_.perception_radius_m);
     for (double r = 0.5 * dr; r < r_end; r += dr)
@@ -374,8 +373,7 @@ Vec2 SrtExplorer::centred(int node, const Vec2& q) const {
   return best;
 }
 
-int SrtExplorer::plan_candidates(int from, const Pose2& T_map_base, const FeatureMap& map) {
-  (void)T_map_base;
+int SrtExplorer::plan_candidates(int from, const FeatureMap& map) {
   n_cand_ = 0;
   stats_ = PlanStats{};
   if (from < 0) return -1;
@@ -471,7 +469,7 @@ int SrtExplorer::nearest_open_node() {
   }
 }
 
-void SrtExplorer::plan(const Pose2& T_map_base, const FeatureMap& map, double t_s) {
+void SrtExplorer::plan(const FeatureMap& map, double t_s) {
   ++plans_;
   goal_.kind = MotionGoal::Kind::kNone;
   if (current_ < 0) {
@@ -491,7 +489,7 @@ void SrtExplorer::plan(const Pose2& T_map_base, const FeatureMap& map, double t_
   }
   SrtNode& here = tree_.mutable_node(current_);
   if (!here.exhausted) {
-    const int best = plan_candidates(current_, T_map_base, map);
+    const int best = plan_candidates(current_, map);
     if (best >= 0) {
       set_segment(here.T_map_node.translation(), cand_[static_cast<std::size_t>(best)], -1);
       state_ = ExplorerState::kMoving;
@@ -504,7 +502,7 @@ void SrtExplorer::plan(const Pose2& T_map_base, const FeatureMap& map, double t_
   // Nothing valid left anywhere: explored.
   complete_ = true;
   if (params_.patrol_until_s > 0.0 && t_s < params_.patrol_until_s) {
-    plan(T_map_base, map, t_s);
+    plan(map, t_s);
     return;
   }
   go_home();

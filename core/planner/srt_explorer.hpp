@@ -66,8 +66,8 @@ class SrtExplorer {
  public:
   explicit SrtExplorer(const PlannerParams& params);
 
-  /// Starts a new tree at the robot's pose; the next scan is the root's.
-  void reset(const Pose2& T_map_base, std::uint64_t seed);
+  /// Starts a new tree; the next scan is the root's, at the pose given with it.
+  void reset(std::uint64_t seed);
 
   /// One localized scan (T_map_base at the scan, scan_index the localizer's count, t_s the run's
   /// time). Builds the current node's LSR while perceiving; plans when a plan is due.
@@ -103,9 +103,9 @@ class SrtExplorer {
     if (have) relocate_goal(tree_.node(current_).T_map_node * before.inverse());
   }
 
-  /// [planner] One planning step from node `from` at pose T_map_base (draws, validity, scoring):
-  /// the index of the chosen candidate in candidate(), or -1. Public for tests and benchmarks.
-  int plan_candidates(int from, const Pose2& T_map_base, const FeatureMap& map);
+  /// [planner] One planning step from node `from` (draws, validity, scoring): the index of the
+  /// chosen candidate in candidate(), or -1. Public for tests and benchmarks.
+  int plan_candidates(int from, const FeatureMap& map);
   Vec2 candidate(int i) const { return cand_[static_cast<std::size_t>(i)]; }
   double candidate_utility(int i) const { return cand_utility_[static_cast<std::size_t>(i)]; }
   int candidate_count() const { return n_cand_; }
@@ -121,7 +121,7 @@ class SrtExplorer {
   double uniform();  // [0, 1)
   bool ray_in_lsr(int node, const Vec2& q) const;
   Vec2 centred(int node, const Vec2& q) const;
-  void plan(const Pose2& T_map_base, const FeatureMap& map, double t_s);
+  void plan(const FeatureMap& map, double t_s);
   /// The tree path from the current node to `target`, shortened where a straight leg stays in
   /// the Safe Region; starts its first leg. False when there is no such path.
   bool start_traverse(int target, ExplorerState state);
@@ -146,7 +146,6 @@ class SrtExplorer {
   int failures_ = 0;  // goals not reached in a row
   static constexpr int kMaxFailures = 4;
   bool complete_ = false, tree_full_ = false;
-  Pose2 start_{};
   PlanStats stats_;
   std::uint64_t plans_ = 0;
   // Candidates of the last plan.

@@ -98,7 +98,7 @@ struct GrownTree {
     add_walls(*map, walls);
     ex = std::make_unique<SrtExplorer>(PlannerParams{});
     pose = Pose2{0.5 * kRoomW_m, 0.5 * kRoomH_m, 0.0};
-    ex->reset(pose, 1);
+    ex->reset(1);
     auto scan = std::make_unique<LaserScan>();
     std::vector<Wall> local;
     // Until the tree holds `nodes` and a plan has just sent the robot from a finished node: the
@@ -142,10 +142,9 @@ void BM_PlanStep(benchmark::State& state) {
   for (auto _ : state) {
     const int from = all_nodes ? i % n : ex.current_node();
     ++i;
-    const Pose2 T = ex.tree().node(from).T_map_node;
     const double c0 = thread_cpu_us();
     const auto t0 = std::chrono::steady_clock::now();
-    benchmark::DoNotOptimize(ex.plan_candidates(from, T, *g.map));
+    benchmark::DoNotOptimize(ex.plan_candidates(from, *g.map));
     const auto t1 = std::chrono::steady_clock::now();
     cpu.push_back(thread_cpu_us() - c0);
     us.push_back(std::chrono::duration<double, std::micro>(t1 - t0).count());

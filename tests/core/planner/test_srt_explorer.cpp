@@ -168,7 +168,7 @@ TEST_CASE("two rooms joined by a door are explored completely, clear of the wall
   run.pose = kStart;
   const std::uint64_t seed = GENERATE(range(1, 9));
   core::SrtExplorer ex(p);
-  ex.reset(run.pose, seed);
+  ex.reset(seed);
   const int steps = run.until_finished(ex, kMaxSteps);
   INFO("seed " << seed << ", steps " << steps << ", nodes " << ex.tree().size() << ", goals " << run.goals.size());
   REQUIRE(ex.state() == ExplorerState::kFinished);
@@ -216,7 +216,7 @@ TEST_CASE("every goal and node keeps the robot's disk off the walls", "[planner]
   run.pose = kStart;
   const std::uint64_t seed = GENERATE(range(1, 9));
   core::SrtExplorer ex(p);
-  ex.reset(run.pose, seed);
+  ex.reset(seed);
   run.until_finished(ex, kMaxSteps);
   INFO("seed " << seed);
   CHECK(ex.state() == ExplorerState::kFinished);
@@ -270,7 +270,7 @@ TEST_CASE("the explorer is deterministic in its seed", "[planner]") {
     run.map = map.get();
     run.pose = kStart;
     auto ex = std::make_unique<core::SrtExplorer>(p);
-    ex->reset(run.pose, seed);
+    ex->reset(seed);
     run.until_finished(*ex, kMaxSteps);
     REQUIRE(ex->state() == ExplorerState::kFinished);
     nodes = node_positions(ex->tree());
@@ -311,14 +311,14 @@ TEST_CASE("candidates lie outside every other LSR, at least min_step_m away, ins
     }
   };
   core::SrtExplorer ex(p);
-  ex.reset(run.pose, 5);
+  ex.reset(5);
   run.until_finished(ex, kMaxSteps);
   CHECK(ex.state() == ExplorerState::kFinished);
   CHECK(checked > 10);
 
   // Called directly on every node of the finished tree: the same holds (most nodes have nothing left).
   for (int n = 0; n < ex.tree().size(); ++n) {
-    ex.plan_candidates(n, ex.tree().node(n).T_map_node, *map);
+    ex.plan_candidates(n, *map);
     for (int i = 0; i < ex.candidate_count(); ++i) {
       CHECK(ex.tree().covering_node(ex.candidate(i), n) < 0);
       CHECK((ex.candidate(i) - ex.tree().node(n).T_map_node.translation()).norm() >= p.min_step_m);
@@ -354,7 +354,7 @@ TEST_CASE("a keep-out zone across the door keeps the robot in the first room", "
   };
   const std::uint64_t seed = GENERATE(range(1, 9));
   core::SrtExplorer ex(p);
-  ex.reset(run.pose, seed);
+  ex.reset(seed);
   const int steps = run.until_finished(ex, kMaxSteps);
   INFO("seed " << seed << ", steps " << steps << ", nodes " << ex.tree().size());
   REQUIRE(ex.state() == ExplorerState::kFinished);
@@ -388,7 +388,7 @@ TEST_CASE("a full tree stops growing, says so and returns home", "[planner]") {
   run.map = map.get();
   run.pose = kStart;
   core::SrtExplorer ex(p);
-  ex.reset(run.pose, 1);
+  ex.reset(1);
   bool was_full_returning = false;
   run.on_goal = [&](const core::SrtExplorer& e, const MotionGoal&) {
     if (e.tree_full()) was_full_returning = was_full_returning || e.state() == ExplorerState::kReturning;
@@ -416,7 +416,7 @@ TEST_CASE("stop holds without goals, resume goes on, go_home returns to the root
     run.map = map.get();
     run.pose = kStart;
     core::SrtExplorer ex(p);
-    ex.reset(run.pose, 9);
+    ex.reset(9);
     // Until the robot has been told to move to the third node's candidate.
     while (!(ex.state() == ExplorerState::kMoving && ex.tree().size() >= 3)) REQUIRE(run.step(ex));
     ex.stop();
@@ -448,7 +448,7 @@ TEST_CASE("stop holds without goals, resume goes on, go_home returns to the root
     run.map = map.get();
     run.pose = kStart;
     core::SrtExplorer ex(p);
-    ex.reset(run.pose, 9);
+    ex.reset(9);
     // Until it is about to leave a node other than the root.
     while (!(ex.state() == ExplorerState::kMoving && ex.current_node() >= 2)) REQUIRE(run.step(ex));
     const int nodes = ex.tree().size();
@@ -478,7 +478,7 @@ TEST_CASE("stop holds without goals, resume goes on, go_home returns to the root
     run.map = map.get();
     run.pose = kStart;
     core::SrtExplorer ex(p);
-    ex.reset(run.pose, 9);
+    ex.reset(9);
     while (ex.tree().size() < 1 || !ex.tree().node(0).finished) REQUIRE(run.step(ex));
     REQUIRE(ex.current_node() == 0);
     ex.go_home();
@@ -502,7 +502,7 @@ TEST_CASE("stop and resume right after arriving at a candidate keep the new node
   run.map = map.get();
   run.pose = kStart;
   core::SrtExplorer ex(p);
-  ex.reset(run.pose, 9);
+  ex.reset(9);
   while (!(ex.state() == ExplorerState::kMoving && ex.tree().size() >= 2)) REQUIRE(run.step(ex));
   const int left_from = ex.current_node();
   const int nodes = ex.tree().size();
