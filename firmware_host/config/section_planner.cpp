@@ -51,10 +51,6 @@ void read_section(TableReader& t, core::PlannerParams& p) {
   for (const std::string& k : zones.keys()) p.keep_out.push_back(read_polygon(zones, k));
 }
 
-}  // namespace splam::host
-
-namespace splam::host {
-
 core::PlannerParams planner_params(const SplamConfig& c) {
   core::PlannerParams p = c.planner;
   p.degenerate_eig = c.localization.degenerate_eig;

@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <bit>
 #include <chrono>
-#include <cstdlib>
 #include <cmath>
 #include <memory>
 #include <numbers>
@@ -51,7 +50,7 @@ ExploreResult run_exploration(const World& world, const ExploreParams& P, core::
   localizer.reset(start);
   core::GraphMapper graph(sp.graph);
   core::SrtExplorer srt(P.planner);
-  srt.reset(start, sp.seed);
+  srt.reset(sp.seed);
   core::Controller ctl(P.control);
   const FreeSpace free_space = FreeSpace::compute(world);
   CoverageTracker coverage(free_space);
@@ -62,8 +61,7 @@ ExploreResult run_exploration(const World& world, const ExploreParams& P, core::
   const double dt_s = static_cast<double>(step_ns) * 1e-9;
   const double max_s = P.stop_at_s > 0.0 ? std::min(P.stop_at_s, sp.max_sim_s) : sp.max_sim_s;
   const auto max_ns = static_cast<std::int64_t>(max_s * 1e9);
-  if (P.record_samples)
-    res.sim.samples.reserve(static_cast<std::size_t>(max_s * 1e9 / static_cast<double>(up.period_ns)) + 2);
+  res.sim.samples.reserve(static_cast<std::size_t>(max_s * 1e9 / static_cast<double>(up.period_ns)) + 2);
 
   std::int64_t now_ns = 0, scan_start_ns = 0;
   std::uint32_t next_beam = 0;
@@ -85,7 +83,6 @@ ExploreResult run_exploration(const World& world, const ExploreParams& P, core::
   double goal_started_s = 0.0, goal_budget_s = 0.0, blocked_s = 0.0;
   bool contact = false;
   std::uint64_t optimizations_seen = 0;
-  core::ExplorerState explorer_state_seen = srt.state();
   core::RecoveryState recovery_seen = core::RecoveryState::kNominal;
   bool complete_seen = false;
   std::uint64_t scan_index = 0;
@@ -201,7 +198,7 @@ ExploreResult run_exploration(const World& world, const ExploreParams& P, core::
     const std::uint64_t a0 = rt::thread_allocations();
     const auto t0 = std::chrono::steady_clock::now();
     const core::LocalizationResult r =
-        P.motion_skew && !std::getenv("SPLAM_SIM_NO_DESKEW") ? localizer.process(*scan, odom_beam0, odom_last) : localizer.process(*scan, odom_beam0);
+        P.motion_skew && P.deskew ? localizer.process(*scan, odom_beam0, odom_last) : localizer.process(*scan, odom_beam0);
     const auto t1 = std::chrono::steady_clock::now();
     res.sim.allocations_in_localizer += rt::thread_allocations() - a0;
     graph.after_scan(localizer, r);
@@ -235,13 +232,8 @@ ExploreResult run_exploration(const World& world, const ExploreParams& P, core::
       ctl.set_recovery_target(home, srt.segment_in_safe_region(est.translation(), home));
     }
     if (P.on_scan) P.on_scan(srt, truth_beam0, scan_t_s);
-    if (P.record_samples) {
-      const SimSample s = make_sample(*scan, r, localizer, truth_beam0,
-                                      odom_beam0, robot.distance_m(),
-                                      std::chrono::duration<double, std::micro>(t1 - t0).count());
-      add_online(res.sim, s);
-      res.sim.samples.push_back(s);
-    }
+    res.sim.samples.push_back(make_sample(*scan, r, localizer, truth_beam0, odom_beam0, robot.distance_m(),
+                                          std::chrono::duration<double, std::micro>(t1 - t0).count()));
     ++scan_index;
     if (res.time_to_95_s < 0.0 && coverage.coverage() >= 0.95) {
       res.time_to_95_s = scan_t_s;
@@ -252,7 +244,6 @@ ExploreResult run_exploration(const World& world, const ExploreParams& P, core::
       res.events.push_back({scan_t_s, "exploration finished: " + std::to_string(srt.tree().size()) + " nodes, coverage " +
                                           std::to_string(coverage.coverage())});
     }
-    if (srt.state() != explorer_state_seen) explorer_state_seen = srt.state();
     // The next sweep.
     scan_start_ns += up.period_ns;
     next_beam = 0;

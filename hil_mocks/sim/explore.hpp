@@ -31,8 +31,8 @@ struct ExploreParams {
   core::ControlParams control;
   ExplorerKind explorer = ExplorerKind::kSrt;
   double stop_at_s = 0.0;        // > 0: stop there (the outputs of a moment of the run)
-  bool record_samples = true;
   bool motion_skew = true;       // false: every beam of a scan from the pose at its start (no skew)
+  bool deskew = true;            // false: the localizer is not told the motion over the sweep
   bool verbose_events = false;   // every goal and its end in the events (debugging a run)
   // Called after every scan with the explorer and the true pose (tests that look inside).
   std::function<void(const core::SrtExplorer&, const core::Pose2& truth, double t_s)> on_scan;
@@ -53,7 +53,7 @@ struct ExploreResult {
   bool tree_full = false;
   std::vector<std::array<core::Vec2, 2>> tree_edges;  // parent -> child, for map.svg
   std::uint64_t commands = 0;       // velocity commands issued
-  std::uint64_t command_hash = 0;   // FNV-1a over every command's (v, w) bits: determinism
+  std::uint64_t command_hash = 0xCBF29CE484222325ull;  // FNV-1a over every command's (v, w) bits: determinism
   std::uint64_t low_quality_scans = 0;  // quality below [control] min_quality
   std::uint64_t safety_stops = 0;   // control cycles that braked for an obstacle
   std::uint64_t plans = 0;

@@ -247,18 +247,19 @@ SimSample make_sample(const core::LaserScan& scan, const core::LocalizationResul
   return s;
 }
 
-void add_online(SimResult& res, const SimSample& s) {
-  if (s.status == core::LocStatus::kPredictionOnly) ++res.prediction_only;
-  res.online_ate_rmse_m += s.pos_err_m * s.pos_err_m;  // a sum of squares until finish_result
-  res.odom_ate_rmse_m += s.odom_pos_err_m * s.odom_pos_err_m;
-  res.online_max_heading_err_deg =
-      std::max(res.online_max_heading_err_deg, s.heading_err_rad * 180.0 / std::numbers::pi);
-}
-
 void finish_result(SimResult& res, const core::GraphMapper& graph, const core::Localizer& localizer) {
   const double n = static_cast<double>(std::max<std::size_t>(res.samples.size(), 1));
-  res.online_ate_rmse_m = std::sqrt(res.online_ate_rmse_m / n);
-  res.odom_ate_rmse_m = std::sqrt(res.odom_ate_rmse_m / n);
+  // The online figures, from each sample's errors as given at its scan (before the graph's).
+  double sq = 0.0, sq_odo = 0.0;
+  for (const SimSample& s : res.samples) {
+    if (s.status == core::LocStatus::kPredictionOnly) ++res.prediction_only;
+    sq += s.pos_err_m * s.pos_err_m;
+    sq_odo += s.odom_pos_err_m * s.odom_pos_err_m;
+    res.online_max_heading_err_deg =
+        std::max(res.online_max_heading_err_deg, s.heading_err_rad * 180.0 / std::numbers::pi);
+  }
+  res.online_ate_rmse_m = std::sqrt(sq / n);
+  res.odom_ate_rmse_m = std::sqrt(sq_odo / n);
   // The trajectory as the graph places it now (the online estimates where it is off).
   double sq_c = 0.0;
   for (std::size_t i = 0; i < res.samples.size(); ++i) {
@@ -310,7 +311,6 @@ SimResult run_tour(const World& world, const Tour& tour, const SimParams& params
         graph.after_scan(localizer, r);  // loop closure: may move the map and the pose
         SimSample s = make_sample(scan, r, localizer, truth, odom, distance_m,
                                   std::chrono::duration<double, std::micro>(t1 - t0).count());
-        add_online(res, s);
         res.samples.push_back(s);
         res.distance_m = distance_m;
       });

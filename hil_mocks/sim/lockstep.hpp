@@ -183,10 +183,9 @@ std::uint32_t urg_seed_of(std::uint32_t seed);
 /// One scan's figures from the localizer's result (the online estimate; corrected is set later).
 SimSample make_sample(const core::LaserScan& scan, const core::LocalizationResult& r, const core::Localizer& localizer,
                       const core::Pose2& truth, const core::Pose2& odom, double distance_m, double latency_us);
-/// Adds a sample's online figures to res (call once per sample, before finish_result).
-void add_online(SimResult& res, const SimSample& s);
-/// The run's figures from its samples: the trajectory as the graph places it at the end (ATE,
-/// worst errors, alignment), the online ATE, the graph's and the localizer's figures.
+/// The run's figures from its samples: the online ones (ATE, worst heading, prediction-only
+/// scans), the trajectory as the graph places it at the end (ATE, worst errors, alignment), the
+/// graph's and the localizer's figures.
 void finish_result(SimResult& res, const core::GraphMapper& graph, const core::Localizer& localizer);
 
 /// Runs the tour in lockstep: physics every physics_step_ns, a scan and a localizer step every

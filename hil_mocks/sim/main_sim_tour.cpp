@@ -72,7 +72,7 @@ std::vector<double> write_run_files(const fs::path& out, const std::vector<hil::
 /// sim-tour --explore: the robot explores by itself; the run outputs of the contract.
 int run_explore(const std::string& world_arg, const std::string& out_arg, const std::string& config_arg,
                 std::uint32_t seed, double stop_at_s, double patrol_until_s, const std::string& explorer,
-                bool pure_area, bool verbose) {
+                bool pure_area, bool verbose, const std::string& skew) {
   try {
     const auto wall0 = std::chrono::steady_clock::now();
     const fs::path world_path = world_file(world_arg);
@@ -89,7 +89,8 @@ int run_explore(const std::string& world_arg, const std::string& out_arg, const 
     ep.explorer = explorer == "frontier" ? hil::sim::ExplorerKind::kFrontier : hil::sim::ExplorerKind::kSrt;
     ep.stop_at_s = stop_at_s;
     ep.verbose_events = verbose;
-    ep.motion_skew = std::getenv("SPLAM_SIM_NO_SKEW") == nullptr;  // experiments: scans from one pose
+    ep.motion_skew = skew != "off";
+    ep.deskew = skew == "corrected";
     // Exploring ends by itself; the limit only stops a run that cannot finish.
     ep.sim.max_sim_s = std::max(7200.0, ep.planner.patrol_until_s + 1800.0);
     auto loc = hil::sim::make_localizer(ep.sim);
@@ -111,8 +112,8 @@ int run_explore(const std::string& world_arg, const std::string& out_arg, const 
     layers.title = world.name() + " explored (" + explorer + ", seed " + std::to_string(seed) + ")";
     std::vector<double> latency = write_run_files(out, r.samples, world, loc->map(), layers);
 
-    std::size_t low = 0;
-    for (const auto& smp : r.samples) low += smp.quality < ep.control.min_quality ? 1 : 0;
+    const double low_quality =
+        r.samples.empty() ? 0.0 : static_cast<double>(x.low_quality_scans) / static_cast<double>(r.samples.size());
     host::io::RunSummary sm;
     sm.mode = "sim";
     sm.input = world_path.string();
@@ -136,7 +137,7 @@ int run_explore(const std::string& world_arg, const std::string& out_arg, const 
     sm.extra["online_max_heading_err_deg"] = r.online_max_heading_err_deg;
     sm.extra["max_pos_err_m"] = r.max_pos_err_m;
     sm.extra["max_heading_err_deg"] = r.max_heading_err_deg;
-    sm.extra["low_quality_fraction"] = r.samples.empty() ? 0.0 : static_cast<double>(low) / r.samples.size();
+    sm.extra["low_quality_fraction"] = low_quality;
     sm.extra["safety_stop_cycles"] = x.safety_stops;
     sm.extra["tree_full"] = x.tree_full;
     sm.extra["plans"] = x.plans;
@@ -162,7 +163,7 @@ int run_explore(const std::string& world_arg, const std::string& out_arg, const 
                 world.name().c_str(), explorer.c_str(), seed, x.coverage, x.exploration_complete ? 1 : 0,
                 x.collisions, x.srt_nodes, r.ate_rmse_m, r.odom_ate_rmse_m, r.online_max_heading_err_deg,
                 x.time_to_95_s, x.path_to_95_m, x.end_s, r.distance_m,
-                r.samples.empty() ? 0.0 : static_cast<double>(low) / r.samples.size(), sm.wall_s);
+                low_quality, sm.wall_s);
     return (x.exploration_complete || stop_at_s > 0.0) && x.collisions == 0 ? 0 : 1;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "sim-tour: %s\n", e.what());
@@ -175,6 +176,7 @@ int run_explore(const std::string& world_arg, const std::string& out_arg, const 
 int main(int argc, char** argv) {
   std::string tour_arg, out_arg, config_arg, scan_log_arg, world_arg, explorer_arg = "srt";
   bool explore = false, pure_area = false, verbose = false;
+  std::string skew = "corrected";
   double patrol_until_s = 0.0;
   std::uint32_t seed = 1;
   bool map_from_truth = false;
@@ -213,6 +215,12 @@ int main(int argc, char** argv) {
         std::fprintf(stderr, "sim-tour: --explorer is srt or frontier, not '%s'\n", explorer_arg.c_str());
         return 2;
       }
+    } else if (a == "--skew" && i + 1 < argc) {
+      skew = argv[++i];
+      if (skew != "corrected" && skew != "uncorrected" && skew != "off") {
+        std::fprintf(stderr, "sim-tour: --skew is corrected, uncorrected or off, not '%s'\n", skew.c_str());
+        return 2;
+      }
     } else if (a == "--verbose") {
       verbose = true;
     } else if (a == "--pure-area") {
@@ -232,10 +240,14 @@ int main(int argc, char** argv) {
                 "                [--map-from-truth] [--stop-at S]\n"
                 "       sim-tour --explore [--world NAME|FILE] --out DIR [--seed N] [--config FILE]\n"
                 "                [--patrol-until S] [--explorer srt|frontier] [--pure-area] [--stop-at S] [--verbose]\n"
+                "                [--skew corrected|uncorrected|off]\n"
                 "  --explore: the robot explores the world by itself (the SRT planner and the controller\n"
                 "  of [planner] and [control]) until it is explored, then returns to the start and stops;\n"
                 "  --patrol-until S drives between tree nodes until S s; --explorer frontier runs the\n"
-                "  nearest-frontier baseline instead; --pure-area scores SRT candidates by new area alone.\n"
+                "  nearest-frontier baseline instead; --pure-area scores SRT candidates by new area alone;\n"
+                "  --skew: the laser sweeps as the robot moves and the localizer corrects it (the default),\n"
+                "  or does not (uncorrected), or every scan is taken from one pose (off); --verbose: every\n"
+                "  goal in events.log\n"
                 "  NAME is a world of the config folder (default corridors)\n"
                 "  NAME is a tour of the config folder (config/tours/NAME.json), e.g. corridors-tour\n"
                 "  FILE: the simulated robot's config (default sim.toml of the config folder): odometry\n"
@@ -257,7 +269,7 @@ int main(int argc, char** argv) {
       return 2;
     }
     return run_explore(world_arg.empty() ? "corridors" : world_arg, out_arg, config_arg, seed, stop_at_s,
-                       patrol_until_s, explorer_arg, pure_area, verbose);
+                       patrol_until_s, explorer_arg, pure_area, verbose, skew);
   }
   if (tour_arg.empty() || out_arg.empty()) {
     std::fputs("sim-tour: --tour and --out are required (see --help)\n", stderr);
