@@ -11,6 +11,7 @@
 #include "core/localization/graph_mapper.hpp"
 #include "core/planner/srt_explorer.hpp"
 #include "hil_mocks/p3dx/sonar_ring.hpp"
+#include "hil_mocks/sim/frontier_explorer.hpp"
 #include "hil_mocks/world/free_space.hpp"
 #include "rt/alloc_counter.hpp"
 
@@ -37,6 +38,65 @@ void hash_command(std::uint64_t& h, double v, double w) {
   }
 }
 
+/// The frontier baseline (Yamauchi): the nearest reachable frontier of an occupancy grid built
+/// from the localized scans, driven to as straight legs; replanned when a leg ends, fails or is
+/// blocked on the updated grid; done when no reachable frontier is left. The grid covers the
+/// world's bounding box (the baseline is told it; the SRT needs no such thing).
+class FrontierDriver {
+ public:
+  explicit FrontierDriver(const World& world) : grid_(padded(world.bounds())) {}
+
+  void on_scan(const core::LaserScan& scan, const Pose2& T_map_base, const Pose2& T_base_laser) {
+    if (done_) return;
+    grid_.integrate(scan, T_map_base * T_base_laser);
+    if (goal_.kind == core::MotionGoal::Kind::kSegment) {
+      // What is left of the path, from where the robot is, must still be clear on the grid.
+      rest_.assign(1, T_map_base.translation());
+      rest_.insert(rest_.end(), path_.begin() + static_cast<std::ptrdiff_t>(leg_ + 1), path_.end());
+      if (grid_.path_clear(rest_)) return;
+    }
+    if (!grid_.next_path(T_map_base, path_) || path_.size() < 2) {
+      done_ = true;
+      goal_.kind = core::MotionGoal::Kind::kNone;
+      return;
+    }
+    ++plans_;
+    leg_ = 0;
+    set_leg();
+  }
+  void on_goal_result(bool reached) {
+    goal_.kind = core::MotionGoal::Kind::kNone;  // replanned at the next scan unless legs remain
+    if (reached && leg_ + 2 < path_.size()) {
+      ++leg_;
+      set_leg();
+    }
+  }
+  const core::MotionGoal& goal() const { return goal_; }
+  bool done() const { return done_; }
+  std::uint64_t plans() const { return plans_; }
+
+ private:
+  static Box2 padded(Box2 b) {
+    b.min -= Vec2(0.5, 0.5);
+    b.max += Vec2(0.5, 0.5);
+    return b;
+  }
+  void set_leg() {
+    const std::uint32_t id = goal_.id + 1;
+    goal_ = core::MotionGoal{};
+    goal_.kind = core::MotionGoal::Kind::kSegment;
+    goal_.from = path_[leg_];
+    goal_.to = path_[leg_ + 1];
+    goal_.id = id;
+  }
+  FrontierExplorer grid_;
+  std::vector<Vec2> path_, rest_;
+  std::size_t leg_ = 0;
+  core::MotionGoal goal_;
+  bool done_ = false;
+  std::uint64_t plans_ = 0;
+};
+
 }  // namespace
 
 ExploreResult run_exploration(const World& world, const ExploreParams& P, core::Localizer& localizer) {
@@ -51,6 +111,17 @@ ExploreResult run_exploration(const World& world, const ExploreParams& P, core::
   core::GraphMapper graph(sp.graph);
   core::SrtExplorer srt(P.planner);
   srt.reset(sp.seed);
+  const bool frontier = P.explorer == ExplorerKind::kFrontier;
+  FrontierDriver baseline(world);
+  // The explorer the run drives by.
+  auto goal = [&]() -> const core::MotionGoal& { return frontier ? baseline.goal() : srt.goal(); };
+  auto goal_result = [&](bool reached, const Pose2& pose) {
+    if (frontier)
+      baseline.on_goal_result(reached);
+    else
+      srt.on_goal_result(reached, pose);
+  };
+  auto complete = [&] { return frontier ? baseline.done() : srt.exploration_complete(); };
   core::Controller ctl(P.control);
   const FreeSpace free_space = FreeSpace::compute(world);
   CoverageTracker coverage(free_space);
@@ -90,7 +161,7 @@ ExploreResult run_exploration(const World& world, const ExploreParams& P, core::
   while (now_ns <= max_ns) {
     const double t_s = static_cast<double>(now_ns) * 1e-9;
     // --- Control cycle ------------------------------------------------------------------------
-    const core::MotionGoal& g = srt.goal();
+    const core::MotionGoal& g = goal();
     if (g.id != goal_seen) {
       goal_seen = g.id;
       goal_active = g.kind != core::MotionGoal::Kind::kNone;
@@ -144,13 +215,13 @@ ExploreResult run_exploration(const World& world, const ExploreParams& P, core::
       if (cmd.state == core::ControllerState::kArrived) {
         if (P.verbose_events) res.events.push_back({t_s, "goal " + std::to_string(g.id) + " reached"});
         goal_active = false;
-        srt.on_goal_result(true, in.T_map_base);
+        goal_result(true, in.T_map_base);
       } else if (gave_up) {
         res.events.push_back({t_s, "goal " + std::to_string(g.id) + " given up (" +
                                        core::command_reason_name(cmd.reason) + ")"});
         ctl.cancel();
         goal_active = false;
-        srt.on_goal_result(false, in.T_map_base);
+        goal_result(false, in.T_map_base);
       }
     }
     v = cmd.v_mps;
@@ -226,8 +297,11 @@ ExploreResult run_exploration(const World& world, const ExploreParams& P, core::
                                              hit ? hit->range_m : 0.0};
     }
     const double scan_t_s = static_cast<double>(scan->stamp_ns) * 1e-9;
-    srt.on_scan(*scan, est, T_bl, scan_index, scan_t_s, localizer.map());
-    if (srt.current_node() >= 0) {
+    if (frontier)
+      baseline.on_scan(*scan, est, T_bl);
+    else
+      srt.on_scan(*scan, est, T_bl, scan_index, scan_t_s, localizer.map());
+    if (!frontier && srt.current_node() >= 0) {
       const Vec2 home = srt.tree().node(srt.current_node()).T_map_node.translation();
       ctl.set_recovery_target(home, srt.segment_in_safe_region(est.translation(), home));
     }
@@ -239,27 +313,31 @@ ExploreResult run_exploration(const World& world, const ExploreParams& P, core::
       res.time_to_95_s = scan_t_s;
       res.path_to_95_m = robot.distance_m();
     }
-    if (srt.exploration_complete() && !complete_seen) {
+    if (complete() && !complete_seen) {
       complete_seen = true;
-      res.events.push_back({scan_t_s, "exploration finished: " + std::to_string(srt.tree().size()) + " nodes, coverage " +
+      res.events.push_back({scan_t_s, "exploration finished: " +
+                                          (frontier ? std::to_string(baseline.plans()) + " frontier plans"
+                                                    : std::to_string(srt.tree().size()) + " nodes") +
+                                          ", coverage " +
                                           std::to_string(coverage.coverage())});
     }
     // The next sweep.
     scan_start_ns += up.period_ns;
     next_beam = 0;
     urg.begin_scan(scan_start_ns, *scan);
-    if (srt.state() == core::ExplorerState::kFinished && std::abs(v) < 1e-3 && std::abs(w) < 1e-3) break;
+    const bool finished = frontier ? baseline.done() : srt.state() == core::ExplorerState::kFinished;
+    if (finished && std::abs(v) < 1e-3 && std::abs(w) < 1e-3) break;
   }
   res.end_s = static_cast<double>(now_ns) * 1e-9;
   res.sim.distance_m = robot.distance_m();
   res.sim.collided = res.collisions > 0;
-  res.sim.tour_finished = srt.state() == core::ExplorerState::kFinished;
+  res.sim.tour_finished = frontier ? baseline.done() : srt.state() == core::ExplorerState::kFinished;
   finish_result(res.sim, graph, localizer);
   res.coverage = coverage.coverage();
-  res.exploration_complete = srt.exploration_complete();
+  res.exploration_complete = complete();
   res.srt_nodes = srt.tree().size();
   res.tree_full = srt.tree_full();
-  res.plans = srt.plans();
+  res.plans = frontier ? baseline.plans() : srt.plans();
   for (int i = 1; i < srt.tree().size(); ++i) {
     const core::SrtNode& n = srt.tree().node(i);
     res.tree_edges.push_back({srt.tree().node(n.parent).T_map_node.translation(), n.T_map_node.translation()});

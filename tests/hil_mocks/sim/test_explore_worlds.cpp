@@ -17,13 +17,13 @@ namespace fs = std::filesystem;
 
 namespace {
 
-nlohmann::json explore(const std::string& world, int seed) {
+nlohmann::json explore(const std::string& world, int seed, const std::string& extra = "") {
   const fs::path exe = splam::test::binary_dir() / "bin" / "sim-tour";
   REQUIRE(fs::exists(exe));
   const fs::path out = fs::temp_directory_path() / ("splam_test_explore_" + std::to_string(::getpid())) / world;
   fs::remove_all(out);
   const std::string cmd = exe.string() + " --explore --world " + world + " --seed " + std::to_string(seed) +
-                          " --out " + out.string() + " > /dev/null 2>&1";
+                          " --out " + out.string() + " " + extra + " > /dev/null 2>&1";
   const int st = std::system(cmd.c_str());
   INFO(cmd);
   CHECK(WIFEXITED(st));
@@ -89,4 +89,15 @@ TEST_CASE("explore worlds: corridors", "[explore][long]") {
   CHECK(j["coverage"].get<double>() >= 0.93);
   // Seed 1 turns the map by 2 deg in its first seconds (the README): no ATE limit asserted here yet.
   CHECK(j["odom_ate_rmse_m"].get<double>() > 10.0 * 0.05);  // odometry alone is far off
+}
+
+TEST_CASE("explore worlds: the frontier baseline explores office with the same robot and localizer",
+          "[explore][long]") {
+  const auto j = explore("office", 1, "--explorer frontier");
+  CHECK(j["explorer"] == "frontier");
+  CHECK(j["exploration_complete"] == true);
+  CHECK(j["collisions"] == 0);
+  CHECK(j["coverage"].get<double>() >= 0.95);
+  CHECK(j["srt_nodes"] == 0);
+  CHECK(j["time_to_95_s"].get<double>() > 0.0);
 }
