@@ -10,6 +10,7 @@ namespace splam::core {
 namespace {
 constexpr double kPi = std::numbers::pi;
 constexpr std::uint32_t kBuckets = 4096;  // power of two
+constexpr double kUnseenStep_m = 0.05;     // the walk along an unseen direction
 }  // namespace
 
 const char* lsr_shape_name(LsrShape s) { return s == LsrShape::kBall ? "ball" : "star"; }
@@ -106,8 +107,6 @@ void SrtTree::add_scan(int node, const LaserScan& scan, const Pose2& T_map_laser
   const SrtNode& nd = nodes_[static_cast<std::size_t>(node)];
   // The laser's pose in the node's frame (the robot has only turned in place since, nearly).
   const Pose2 T_node_laser = between(nd.T_map_node, T_map_laser);
-  const double clear = params_.robot_radius_m + params_.safety_margin_m;
-  const double rp = params_.perception_radius_m;
   const int nb = static_cast<int>(std::min<std::uint32_t>(scan.beam_count, static_cast<std::uint32_t>(kMaxBeams)));
   if (nb <= 0) return;
   // Seen: the directions within the scan's field of view (from the node's centre).
@@ -134,24 +133,49 @@ void SrtTree::add_scan(int node, const LaserScan& scan, const Pose2& T_map_laser
       float& m = raw_min_[idx(node, b)];
       m = std::min(m, static_cast<float>(rho));
     }
-    if (rho > rp + clear) continue;  // cannot touch a disk that stays within the perception radius
-    // The disk travelling out along direction psi touches p once it is within `clear` of p:
-    // a bin's range is at most rho cos(d) - sqrt(clear^2 - rho^2 sin^2(d)) for every return at
-    // angular offset d with rho |sin d| < clear (and 0 for a return within clear of the centre).
-    const double half = rho <= clear ? kPi / 2.0 : std::asin(clear / rho);
-    const int b_lo = static_cast<int>(std::floor((phi - half + kPi) / bin_rad_));
-    const int b_hi = static_cast<int>(std::floor((phi + half + kPi) / bin_rad_));
-    for (int bb = b_lo; bb <= b_hi; ++bb) {
-      const int b = ((bb % bins_) + bins_) % bins_;
-      const double d = wrap_angle(-kPi + (b + 0.5) * bin_rad_ - phi);
-      const double s = rho * std::sin(d);
-      double lim = 0.0;
-      if (rho > clear && std::abs(d) < kPi / 2.0 && std::abs(s) < clear)
-        lim = std::max(0.0, rho * std::cos(d) - std::sqrt(clear * clear - s * s));
-      else if (rho > clear)
-        continue;  // the bin's centre line passes the return with room (a bin's edge is within `half`)
-      float& r_b = ranges_[idx(node, b)];
-      r_b = std::min(r_b, static_cast<float>(lim));
+    constrain(node, rho, phi);
+  }
+}
+
+void SrtTree::constrain(int node, double rho, double phi) {
+  const double clear = params_.robot_radius_m + params_.safety_margin_m;
+  if (rho > params_.perception_radius_m + clear) return;  // cannot touch a disk within the perception radius
+  // The disk travelling out along direction psi touches p once it is within `clear` of p:
+  // a bin's range is at most rho cos(d) - sqrt(clear^2 - rho^2 sin^2(d)) for every obstacle at
+  // angular offset d with rho |sin d| < clear (and 0 for one within clear of the centre).
+  const double half = rho <= clear ? kPi / 2.0 : std::asin(clear / rho);
+  const int b_lo = static_cast<int>(std::floor((phi - half + kPi) / bin_rad_));
+  const int b_hi = static_cast<int>(std::floor((phi + half + kPi) / bin_rad_));
+  for (int bb = b_lo; bb <= b_hi; ++bb) {
+    const int b = ((bb % bins_) + bins_) % bins_;
+    const double d = wrap_angle(-kPi + (b + 0.5) * bin_rad_ - phi);
+    const double s = rho * std::sin(d);
+    double lim = 0.0;
+    if (rho > clear && std::abs(d) < kPi / 2.0 && std::abs(s) < clear)
+      lim = std::max(0.0, rho * std::cos(d) - std::sqrt(clear * clear - s * s));
+    else if (rho > clear)
+      continue;  // the bin's centre line passes the obstacle with room (a bin's edge is within `half`)
+    float& r_b = ranges_[idx(node, b)];
+    r_b = std::min(r_b, static_cast<float>(lim));
+  }
+}
+
+void SrtTree::constrain_by_unseen(int node) {
+  // What the laser did not see here is unknown beyond what other LSRs cover: along each unseen
+  // direction, the first point no other LSR covers (past the robot's own disk) stands for an
+  // obstacle, so that a seen direction beside the unseen sector does not sweep the disk into it.
+  const Vec2 c = nodes_[static_cast<std::size_t>(node)].T_map_node.translation();
+  const double th = nodes_[static_cast<std::size_t>(node)].T_map_node.th_rad;
+  const double rp = params_.perception_radius_m;
+  const double clear = params_.robot_radius_m + params_.safety_margin_m;
+  for (int b = 0; b < bins_; ++b) {
+    if ((flags_[idx(node, b)] & kSeen) != 0) continue;
+    for (const double edge : {0.0, 0.5, 1.0}) {  // the bin's two edges and its centre
+      const double phi = -kPi + (b + edge) * bin_rad_;
+      const Vec2 d(std::cos(th + phi), std::sin(th + phi));
+      double t = params_.robot_radius_m;
+      while (t < rp + clear && covering_node(c + t * d, node, 0.0) >= 0) t += kUnseenStep_m;
+      constrain(node, t, phi);
     }
   }
 }
@@ -162,6 +186,7 @@ void SrtTree::finish_node(int node) {
   const double rp = params_.perception_radius_m;
   const double clear = params_.robot_radius_m + params_.safety_margin_m;
   const Vec2 c = nd.T_map_node.translation();
+  constrain_by_unseen(node);
   float ball = std::numeric_limits<float>::infinity();
   for (int b = 0; b < bins_; ++b) {
     const std::size_t k = idx(node, b);

@@ -87,6 +87,9 @@ class SrtTree {
   std::size_t idx(int node, int b) const {
     return static_cast<std::size_t>(node) * static_cast<std::size_t>(bins_) + static_cast<std::size_t>(b);
   }
+  /// [rt] The disk-travel limit of an obstacle at (rho, phi) (node frame) on the bins near phi.
+  void constrain(int node, double rho, double phi);
+  void constrain_by_unseen(int node);
   void index_insert(int node);
   void rebuild_index();
   std::uint32_t bucket(std::int64_t cx, std::int64_t cy) const;

@@ -206,8 +206,7 @@ TEST_CASE("two rooms joined by a door are explored completely, clear of the wall
 // Seed 7 once put node 7 at (6.939, 2.952), 0.16 m from the door jamb's corner (7, 3.1): its
 // parent's LSR ran the disk along a seen bin at the edge of the field of view into an obstacle
 // just inside the unseen sector (see the next test).
-// [!mayfail] until the LSR treats the directions beside the unseen sector (an open defect).
-TEST_CASE("every goal and node keeps the robot's disk off the walls", "[planner][!mayfail]") {
+TEST_CASE("every goal and node keeps the robot's disk off the walls", "[planner]") {
   core::PlannerParams p;
   Run run;
   run.walls = two_rooms();
@@ -232,10 +231,8 @@ TEST_CASE("every goal and node keeps the robot's disk off the walls", "[planner]
 // The minimal form of the case above. A node facing +x sees +-120 degrees; a post 2 m off at
 // 122 degrees is just inside the unseen sector. The seen bin centred at 119 degrees must not reach
 // the full 3.64 m: its centre line passes 2 sin(3 deg) = 0.10 m from the post.
-// [!mayfail]: an open defect (SrtTree::add_scan / finish_node limit a direction only by returns
-// seen, so the disk along a direction beside the unseen sector sweeps ground never seen).
 TEST_CASE("an LSR bin at the edge of the field of view does not run the disk into what the laser did not see",
-          "[planner][!mayfail]") {
+          "[planner]") {
   core::PlannerParams p;
   core::SrtTree t(p);
   const double a_post = 122.0 * 3.14159265358979 / 180.0;
@@ -489,8 +486,7 @@ TEST_CASE("stop holds without goals, resume goes on, go_home returns to the root
 
 // stop() in kPerceiving once resumed in kPlanning: the node was never begun and the next plan
 // started from the node left.
-// [!mayfail]: still failing after resume_state_ keeps kPerceiving (not yet understood).
-TEST_CASE("stop and resume right after arriving at a candidate keep the new node", "[planner][!mayfail]") {
+TEST_CASE("stop and resume right after arriving at a candidate keep the new node", "[planner]") {
   // The robot has reached a candidate (the next scan is to begin the new node there) when it is
   // stopped and resumed: the node must still be built where the robot is, not planned over from
   // the node it left.
@@ -512,7 +508,13 @@ TEST_CASE("stop and resume right after arriving at a candidate keep the new node
   ex.resume();
   run.give_scan(ex);
   CHECK(ex.tree().size() == nodes + 1);
-  CHECK(ex.current_node() != left_from);
+  // The new node is begun where the robot is: finished at once, or turned at first (then the node
+  // left stays current until the turn's last scan).
+  if (ex.state() == ExplorerState::kTurning)
+    CHECK(ex.goal().kind == MotionGoal::Kind::kTurn);
+  else
+    CHECK(ex.current_node() != left_from);
+  CHECK((ex.tree().node(nodes).T_map_node.translation() - run.pose.translation()).norm() < 1e-9);
   if (ex.goal().kind == MotionGoal::Kind::kSegment)  // any new goal starts where the robot is
     CHECK((ex.goal().from - run.pose.translation()).norm() < 1e-9);
 }
