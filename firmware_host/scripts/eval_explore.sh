@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# make eval: exploration over seeds in every world (sim-tour --explore), with the localization-
-# aware SRT and with new-area scoring alone. One line per run in BUILD/eval/explore/runs.csv and
+# make eval: exploration over seeds in every world (sim-tour --explore): the localization-aware
+# SRT, the SRT scoring by new area alone, and the frontier baseline. One line per run in BUILD/eval/explore/runs.csv and
 # a table per world and mode in BUILD/eval/explore/table.md (the README's figures).
 #   eval_explore.sh BUILD_DIR [SEEDS] [WORLDS]
 set -euo pipefail
@@ -16,6 +16,7 @@ run_one() {  # world mode seed
   local w=$1 m=$2 s=$3 dir=$out/$1-$2-$3
   local extra=""
   [ "$m" = "area" ] && extra="--pure-area"
+  [ "$m" = "frontier" ] && extra="--explorer frontier"
   "$build/bin/sim-tour" --explore --world "$w" --seed "$s" --out "$dir" $extra > "$dir.log" 2>&1 || true
   # summary.json is one key a line: pick the numbers out without a JSON tool.
   local f=$dir/summary.json
@@ -24,17 +25,17 @@ run_one() {  # world mode seed
 }
 export -f run_one
 export build out
-for w in $worlds; do for m in srt area; do for s in $seeds; do echo "$w $m $s"; done; done; done |
+for w in $worlds; do for m in ${MODES:-srt area frontier}; do for s in $seeds; do echo "$w $m $s"; done; done; done |
   xargs -P "$jobs" -n 3 bash -c 'run_one "$0" "$1" "$2"' >> "$runs"
 {
-  echo "| world | scoring | seeds | coverage >= 0.98 | complete | collisions | mean coverage | mean ATE (m) | ATE <= 5 cm and heading <= 1.5 deg | mean odometry ATE (m) | mean time to 95 % (s) | mean path to 95 % (m) | scans below min_quality |"
+  echo "| world | explorer | seeds | coverage >= 0.98 | complete | collisions | mean coverage | mean ATE (m) | ATE <= 5 cm and heading <= 1.5 deg | mean odometry ATE (m) | mean time to 95 % (s) | mean path to 95 % (m) | scans below min_quality |"
   echo "|---|---|---|---|---|---|---|---|---|---|---|---|---|"
   sort -t, -k1,1 -k2,2 <(tail -n +2 "$runs") | awk -F, '
     { k=$1","$2; n[k]++; cov[k]+=$4; if ($4>=0.98) c98[k]++; if ($5=="true") done[k]++; col[k]+=$6;
-      ate[k]+=$7; odo[k]+=$9*0+$8; if ($7<=0.05 && $9<=1.5) ok[k]++; if ($10>=0) {t95[k]+=$10; p95[k]+=$11; n95[k]++}
+      ate[k]+=$7; odo[k]+=$8; if ($7<=0.05 && $9<=1.5) ok[k]++; if ($10>=0) {t95[k]+=$10; p95[k]+=$11; n95[k]++}
       lq[k]+=$13 }
     END { for (k in n) { split(k, a, ",");
-      printf "| %s | %s | %d | %d | %d | %d | %.4f | %.4f | %d | %.2f | %s | %s | %.5f |\n", a[1], (a[2]=="srt"?"localization-aware":"new area alone"),
+      printf "| %s | %s | %d | %d | %d | %d | %.4f | %.4f | %d | %.2f | %s | %s | %.5f |\n", a[1], (a[2]=="srt"?"SRT, localization-aware":(a[2]=="area"?"SRT, new area alone":"frontier baseline")),
         n[k], c98[k], done[k], col[k], cov[k]/n[k], ate[k]/n[k], ok[k], odo[k]/n[k],
         (n95[k]?sprintf("%.0f", t95[k]/n95[k]):"-"), (n95[k]?sprintf("%.0f", p95[k]/n95[k]):"-"), lq[k]/n[k] } }' | sort
 } > "$out/table.md"
