@@ -375,7 +375,10 @@ void ArcosClient::read_input(TimeNs now_ns) {
 
 void ArcosClient::on_packet(const Packet& p, TimeNs now_ns) {
   if (p.type == kTypeSipStopped || p.type == kTypeSipMoving) {
-    if (decode_sip(p, sip_) == DecodeStatus::kOk) on_sip(sip_, now_ns);
+    if (decode_sip(p, sip_) == DecodeStatus::kOk) {
+      robot_.wire_bytes = static_cast<std::uint16_t>(p.n + 3u);  // FA FB, N, then N bytes
+      on_sip(sip_, now_ns);
+    }
   } else if (p.type == kTypeConfig) {
     ConfigPacket c;
     if (decode_config(p, c) == DecodeStatus::kOk) config_ = std::move(c);
@@ -489,7 +492,9 @@ void ArcosClient::write_output(TimeNs now_ns) {
       v = w = 0.0;
     }
   }
-  const bool changed = !sent_once_ || v != sent_v_mps_ || w != sent_w_radps_;
+  // A change the wire cannot carry (VEL in mm/s, RVEL in deg/s) is not sent again: at 9600 baud
+  // every frame costs the line 7 ms.
+  const bool changed = !sent_once_ || wire_velocity(v, w) != wire_velocity(sent_v_mps_, sent_w_radps_);
   const bool due = now_ns - last_tx_ns_ >= params_.pulse_period_ms * kMs;
   if (!changed && !due) return;
   bool ok;
@@ -508,6 +513,17 @@ void ArcosClient::write_output(TimeNs now_ns) {
   sent_w_radps_ = w;
   sent_once_ = true;
   last_tx_ns_ = now_ns;
+}
+
+std::pair<int, int> ArcosClient::wire_velocity(double v_mps, double w_radps) const {
+  if (params_.use_vel2) {
+    const double half_track_mm = 1.0 / factors_.diff_conv;
+    const double vl = v_mps * 1000.0 - w_radps * half_track_mm;
+    const double vr = v_mps * 1000.0 + w_radps * half_track_mm;
+    return {vel2_value(vl, vr, factors_.vel2_divisor_mmps), 0};
+  }
+  return {static_cast<int>(std::lround(v_mps * 1000.0 / factors_.vel_conv_mmps)),
+          static_cast<int>(std::lround(w_radps / kDegToRad))};
 }
 
 bool ArcosClient::send_velocity(double v_mps, double w_radps) {

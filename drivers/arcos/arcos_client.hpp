@@ -26,6 +26,7 @@
 #include "core/geometry/pose2.hpp"
 #include "drivers/arcos/arcos_codec.hpp"
 #include "drivers/arcos/arcos_params.hpp"
+#include "rt/time_domain.hpp"
 #include "drivers/serial/serial_port.hpp"
 
 namespace splam::drivers::arcos {
@@ -81,6 +82,7 @@ struct RobotState {
   std::uint8_t sonar_count = 0;     // sonars reported in this SIP
   std::array<double, kMaxSonars> sonar_range_m{};  // by sonar number, latest reading
   std::uint16_t flags = 0;
+  std::uint16_t wire_bytes = 0;     // the SIP's size on the wire (its transmission time: 10 bits a byte)
 };
 
 struct ClientStats {
@@ -127,6 +129,8 @@ class ArcosClient {
   std::uint32_t take_events() { return std::exchange(events_, 0u); }
   /// The line speed in use now.
   int baud() const { return port_.baud(); }
+  /// The port's waits go through `domain` (nullptr: real time); `tap` sees every byte (recorder).
+  void attach_io(rt::TimeDomain* domain, drivers::IoTap* tap) { port_.attach(domain, tap); }
   /// The port's fd (tests wait on it), -1 when closed.
   int port_fd() const { return port_.fd(); }
 
@@ -147,6 +151,8 @@ class ArcosClient {
   bool send_cmd(Cmd c);
   bool send_int(Cmd c, int v);
   bool send_velocity(double v_mps, double w_radps);
+  /// The command as the wire carries it (VEL mm/s and RVEL deg/s, or VEL2's packed value).
+  std::pair<int, int> wire_velocity(double v_mps, double w_radps) const;
   int baud_candidate(int index) const;
 
   ArcosParams params_;

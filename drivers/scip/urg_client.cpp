@@ -427,7 +427,12 @@ ReadResult UrgClient::read(core::LaserScan* scan, int wait_ms) {
       const rt::TimeNs now = clock_.now_ns();
       if (now < retry_at_ns_) {
         const rt::TimeNs sleep_ns = std::min(retry_at_ns_ - now, ms_to_ns(std::max(wait_ms, 0)));
-        if (sleep_ns > 0) std::this_thread::sleep_for(std::chrono::nanoseconds(sleep_ns));
+        if (sleep_ns > 0) {
+          if (domain_ != nullptr)
+            domain_->sleep_until(now + sleep_ns);
+          else
+            std::this_thread::sleep_for(std::chrono::nanoseconds(sleep_ns));
+        }
         return state_ == ClientState::kDisconnected ? ReadResult::kDisconnected : ReadResult::kRecovering;
       }
       try_restart();

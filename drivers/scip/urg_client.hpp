@@ -15,6 +15,7 @@
 #include "drivers/scip/urg_config.hpp"
 #include "drivers/serial/serial_port.hpp"
 #include "rt/clock.hpp"
+#include "rt/time_domain.hpp"
 
 namespace splam::drivers::scip {
 
@@ -122,6 +123,11 @@ class UrgClient {
   /// most a few reply timeouts).
   ReadResult read(core::LaserScan* scan, int wait_ms);
 
+  /// The port's waits go through `domain` (nullptr: real time); `tap` sees every byte (recorder).
+  void attach_io(rt::TimeDomain* domain, drivers::IoTap* tap) {
+    port_.attach(domain, tap);
+    domain_ = domain;
+  }
   ClientState state() const { return state_; }
   UrgError last_error() const { return last_error_; }
   const UrgInfo& info() const { return info_; }
@@ -151,6 +157,7 @@ class UrgClient {
   Pull pull(int wait_ms, Reply* out, rt::TimeNs* arrival_ns);
 
   const rt::Clock& clock_;
+  rt::TimeDomain* domain_ = nullptr;  // back-off sleeps go through it when set
   UrgConfig config_;
   ClientState state_ = ClientState::kUnconfigured;
   UrgError last_error_ = UrgError::kNone;

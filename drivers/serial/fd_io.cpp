@@ -6,6 +6,7 @@
 #include <cerrno>
 
 #include "rt/clock.hpp"
+#include "rt/time_domain.hpp"
 
 namespace splam::drivers::detail {
 namespace {
@@ -84,6 +85,49 @@ IoResult fd_write_all(int fd, std::span<const std::uint8_t> data, int timeout_ms
     if ((rev & (POLLHUP | POLLERR)) && !(rev & POLLOUT)) return {IoStatus::kDisconnected, done, EIO};
   }
   return {IoStatus::kOk, done, 0};
+}
+
+IoResult sim_read_some(rt::TimeDomain& domain, int channel, int fd, std::span<std::uint8_t> out, int timeout_ms) {
+  if (fd < 0) return {IoStatus::kError, 0, EBADF};
+  if (out.empty()) return {IoStatus::kOk, 0, 0};
+  const rt::TimeNs deadline_ns =
+      timeout_ms < 0 ? rt::kForever : domain.now_ns() + static_cast<rt::TimeNs>(timeout_ms) * rt::kNsPerMs;
+  std::size_t total = 0;
+  int stalls = 0;
+  for (;;) {
+    const IoResult r = fd_read_some(fd, out.subspan(total), 0);
+    if (r.status == IoStatus::kOk) {
+      total += r.bytes;
+      domain.consumed(channel, r.bytes);
+      stalls = 0;
+    } else if (r.status != IoStatus::kTimeout) {
+      if (total > 0) return {IoStatus::kOk, total, 0};  // the loss shows at the next read
+      return r;
+    }
+    const std::size_t left = domain.pending(channel);
+    if (total == out.size() || (total > 0 && left == 0)) return {IoStatus::kOk, total, 0};
+    if (left > 0) {
+      // Written but not delivered yet: the kernel's pty work runs within microseconds. A count
+      // that stays unmatched for a second (bytes lost when a pty was closed) is forgotten.
+      if (++stalls > 1000) {
+        domain.consumed(channel, left);
+        continue;
+      }
+      pollfd p{fd, POLLIN, 0};
+      (void)::poll(&p, 1, 1);
+      continue;
+    }
+    const rt::WakeReason why = domain.wait(rt::WaitSpec{deadline_ns, fd, channel, -1}, nullptr);
+    if (why == rt::WakeReason::kDeadline || why == rt::WakeReason::kStopping) {
+      return total > 0 ? IoResult{IoStatus::kOk, total, 0} : IoResult{IoStatus::kTimeout, 0, 0};
+    }
+  }
+}
+
+IoResult sim_write_all(rt::TimeDomain& domain, int channel, int fd, std::span<const std::uint8_t> data, int timeout_ms) {
+  const IoResult r = fd_write_all(fd, data, timeout_ms);
+  domain.wrote(channel, r.bytes);
+  return r;
 }
 
 }  // namespace splam::drivers::detail

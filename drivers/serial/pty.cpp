@@ -14,6 +14,7 @@
 
 #include "drivers/serial/fd_io.hpp"
 #include "drivers/serial/serial_port.hpp"
+#include "rt/time_domain.hpp"
 
 namespace splam::drivers {
 
@@ -22,7 +23,10 @@ PtyPair::~PtyPair() { close(); }
 PtyPair::PtyPair(PtyPair&& other) noexcept
     : master_fd_(std::exchange(other.master_fd_, -1)),
       slave_keep_fd_(std::exchange(other.slave_keep_fd_, -1)),
-      slave_path_(std::move(other.slave_path_)) {}
+      slave_path_(std::move(other.slave_path_)),
+      domain_(other.domain_),
+      to_host_channel_(other.to_host_channel_),
+      from_host_channel_(other.from_host_channel_) {}
 
 PtyPair& PtyPair::operator=(PtyPair&& other) noexcept {
   if (this != &other) {
@@ -30,6 +34,9 @@ PtyPair& PtyPair::operator=(PtyPair&& other) noexcept {
     master_fd_ = std::exchange(other.master_fd_, -1);
     slave_keep_fd_ = std::exchange(other.slave_keep_fd_, -1);
     slave_path_ = std::move(other.slave_path_);
+    domain_ = other.domain_;
+    to_host_channel_ = other.to_host_channel_;
+    from_host_channel_ = other.from_host_channel_;
   }
   return *this;
 }
@@ -65,14 +72,20 @@ bool PtyPair::open(std::string* error) {
   master_fd_ = master;
   slave_keep_fd_ = slave;
   slave_path_ = name;
+  to_host_channel_ = rt::pty_channel(slave_path_, true);
+  from_host_channel_ = rt::pty_channel(slave_path_, false);
   return true;
 }
 
 IoResult PtyPair::read_master(std::span<std::uint8_t> out, int timeout_ms) {
+  if (domain_ != nullptr && domain_->simulated())
+    return detail::sim_read_some(*domain_, from_host_channel_, master_fd_, out, timeout_ms);
   return detail::fd_read_some(master_fd_, out, timeout_ms);
 }
 
 IoResult PtyPair::write_master(std::span<const std::uint8_t> data, int timeout_ms) {
+  if (domain_ != nullptr && domain_->simulated())
+    return detail::sim_write_all(*domain_, to_host_channel_, master_fd_, data, timeout_ms);
   return detail::fd_write_all(master_fd_, data, timeout_ms);
 }
 
@@ -110,6 +123,11 @@ bool PtyPair::link_to(const std::string& link_path, std::string* error) const {
 }
 
 void PtyPair::close() {
+  if (domain_ != nullptr && master_fd_ >= 0) {
+    // Bytes in flight on a closed pty are never read.
+    domain_->consumed(to_host_channel_, domain_->pending(to_host_channel_));
+    domain_->consumed(from_host_channel_, domain_->pending(from_host_channel_));
+  }
   if (master_fd_ >= 0) ::close(master_fd_);
   if (slave_keep_fd_ >= 0) ::close(slave_keep_fd_);
   master_fd_ = -1;

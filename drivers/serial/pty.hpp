@@ -11,6 +11,8 @@
 
 #include "drivers/serial/io_result.hpp"
 
+namespace splam::rt { class TimeDomain; }
+
 namespace splam::drivers {
 
 class PtyPair {
@@ -42,6 +44,9 @@ class PtyPair {
   /// Creates the link's folder if missing.
   bool link_to(const std::string& link_path, std::string* error) const;
 
+  /// Waits go through `domain` (nullptr: real time); kept over close() and open().
+  void attach(rt::TimeDomain* domain) { domain_ = domain; }
+
   /// Closes both ends (clients see kDisconnected).
   void close();
 
@@ -49,6 +54,8 @@ class PtyPair {
   int master_fd_ = -1;
   int slave_keep_fd_ = -1;  // held open so the master does not read EIO between clients
   std::string slave_path_;
+  rt::TimeDomain* domain_ = nullptr;
+  int to_host_channel_ = -1, from_host_channel_ = -1;
 };
 
 }  // namespace splam::drivers

@@ -1,5 +1,7 @@
 #include "drivers/serial/serial_port.hpp"
 
+#include "rt/time_domain.hpp"
+
 #include <fcntl.h>
 #include <sys/file.h>
 #include <sys/stat.h>
@@ -89,7 +91,13 @@ int speed_to_baud(unsigned speed) {
 SerialPort::~SerialPort() { close(); }
 
 SerialPort::SerialPort(SerialPort&& other) noexcept
-    : fd_(std::exchange(other.fd_, -1)), baud_(other.baud_), path_(std::move(other.path_)) {}
+    : fd_(std::exchange(other.fd_, -1)),
+      baud_(other.baud_),
+      path_(std::move(other.path_)),
+      domain_(other.domain_),
+      tap_(other.tap_),
+      rx_channel_(other.rx_channel_),
+      tx_channel_(other.tx_channel_) {}
 
 SerialPort& SerialPort::operator=(SerialPort&& other) noexcept {
   if (this != &other) {
@@ -97,6 +105,10 @@ SerialPort& SerialPort::operator=(SerialPort&& other) noexcept {
     fd_ = std::exchange(other.fd_, -1);
     baud_ = other.baud_;
     path_ = std::move(other.path_);
+    domain_ = other.domain_;
+    tap_ = other.tap_;
+    rx_channel_ = other.rx_channel_;
+    tx_channel_ = other.tx_channel_;
   }
   return *this;
 }
@@ -139,6 +151,10 @@ bool SerialPort::open(const std::string& path, int baud, std::string* error) {
   }
   ::tcflush(fd, TCIOFLUSH);  // nothing stale from before we owned it
   fd_ = fd;
+  rx_channel_ = rt::pty_channel(path, true);
+  tx_channel_ = rt::pty_channel(path, false);
+  // What tcflush threw away is not coming.
+  if (domain_ != nullptr) domain_->consumed(rx_channel_, domain_->pending(rx_channel_));
   baud_ = baud;
   return true;
 }
@@ -155,11 +171,19 @@ bool SerialPort::reopen(std::string* error) {
 }
 
 IoResult SerialPort::read_some(std::span<std::uint8_t> out, int timeout_ms) {
-  return detail::fd_read_some(fd_, out, timeout_ms);
+  const IoResult r = domain_ != nullptr && domain_->simulated()
+                         ? detail::sim_read_some(*domain_, rx_channel_, fd_, out, timeout_ms)
+                         : detail::fd_read_some(fd_, out, timeout_ms);
+  if (tap_ != nullptr && r.bytes > 0) tap_->on_read(out.first(r.bytes));
+  return r;
 }
 
 IoResult SerialPort::write_all(std::span<const std::uint8_t> data, int timeout_ms) {
-  return detail::fd_write_all(fd_, data, timeout_ms);
+  const IoResult r = domain_ != nullptr && domain_->simulated()
+                         ? detail::sim_write_all(*domain_, tx_channel_, fd_, data, timeout_ms)
+                         : detail::fd_write_all(fd_, data, timeout_ms);
+  if (tap_ != nullptr && r.bytes > 0) tap_->on_written(data.first(r.bytes));
+  return r;
 }
 
 bool SerialPort::set_baud(int baud) {
@@ -177,7 +201,17 @@ bool SerialPort::set_baud(int baud) {
 }
 
 void SerialPort::flush_input() {
-  if (fd_ >= 0) ::tcflush(fd_, TCIFLUSH);
+  if (fd_ < 0) return;
+  if (domain_ != nullptr && domain_->simulated()) {
+    // Discard exactly what was written so far, whatever the kernel has delivered yet: the same
+    // bytes are discarded on every run (and in a replay of it).
+    std::uint8_t junk[256];
+    while (domain_->pending(rx_channel_) > 0) {
+      if (read_some(junk, 0).status != IoStatus::kOk) break;
+    }
+    return;
+  }
+  ::tcflush(fd_, TCIFLUSH);
 }
 
 bool SerialPort::drain() { return fd_ >= 0 && ::tcdrain(fd_) == 0; }

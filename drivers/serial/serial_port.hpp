@@ -12,7 +12,17 @@
 
 #include "drivers/serial/io_result.hpp"
 
+namespace splam::rt { class TimeDomain; }
+
 namespace splam::drivers {
+
+/// Sees every byte a port reads and writes (the recorder). Called on the port's thread. [rt]
+class IoTap {
+ public:
+  virtual ~IoTap() = default;
+  virtual void on_read(std::span<const std::uint8_t> bytes) = 0;
+  virtual void on_written(std::span<const std::uint8_t> bytes) = 0;
+};
 
 /// termios speed constant for a baud rate in bits/s, or nullopt if termios has none.
 std::optional<unsigned> baud_to_speed(int baud);
@@ -49,6 +59,13 @@ class SerialPort {
   bool drain();
   void close();
 
+  /// Waits go through `domain` (nullptr: real time, poll()); every byte moved is shown to `tap`.
+  /// Kept over close() and reopen().
+  void attach(rt::TimeDomain* domain, IoTap* tap) {
+    domain_ = domain;
+    tap_ = tap;
+  }
+
   bool is_open() const { return fd_ >= 0; }
   int fd() const { return fd_; }
   const std::string& path() const { return path_; }
@@ -57,6 +74,9 @@ class SerialPort {
   int fd_ = -1;
   int baud_ = 0;
   std::string path_;
+  rt::TimeDomain* domain_ = nullptr;
+  IoTap* tap_ = nullptr;
+  int rx_channel_ = -1, tx_channel_ = -1;  // a simulated domain's byte counts (ptys only)
 };
 
 }  // namespace splam::drivers
