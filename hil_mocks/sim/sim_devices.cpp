@@ -1,0 +1,224 @@
+#include "hil_mocks/sim/sim_devices.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+
+namespace splam::hil::sim {
+
+namespace {
+
+constexpr rt::TimeNs kNever = -1;
+constexpr double kLaserRangeMax_m = 5.6;
+
+}  // namespace
+
+void apply_odometry_error(const OdometryErrorParams& e, p3dx::P3dxParams& p) {
+  // The encoders see true travel / (1 + wheel error): odometry reports ds (1 + scale_error) when
+  // both wheels are off by 1 / (1 + scale_error) - 1. Driving straight, the heading drifts by
+  // (e_left - e_right) / wheelbase per metre; a wheelbase longer than nominal scales every turn.
+  const double common = 1.0 / (1.0 + e.scale_error) - 1.0;
+  const double half_diff = 0.5 * e.heading_bias_rad_per_m * p.wheelbase_m;
+  p.left_wheel_error = common + half_diff;
+  p.right_wheel_error = common - half_diff;
+  p.wheelbase_error = e.rot_scale_error;
+  p.noise_m_per_sqrt_m = e.trans_noise_m_per_sqrt_m;
+  p.noise_rad_per_sqrt_rad = e.rot_noise_rad_per_sqrt_rad;
+}
+
+namespace {
+
+p3dx::P3dxParams robot_params(const SimDevicesConfig& c) {
+  p3dx::P3dxParams p;
+  p3dx::P3dxParams::for_subclass(c.subclass, p);
+  p.host_baud = c.baud;
+  p.seed = c.seed;
+  apply_odometry_error(c.odometry, p);
+  return p;
+}
+
+UrgEmulatorConfig laser_params(const SimDevicesConfig& c) {
+  UrgEmulatorConfig u;
+  u.seed = 0x9E3779B97F4A7C15ull ^ c.seed;
+  u.timer_start_ms = c.urg_timer_start_ms;
+  u.noise_enabled = c.urg_noise;
+  return u;
+}
+
+}  // namespace
+
+SimDevices::SimDevices(const World& world, const SimDevicesConfig& config, rt::TimeDomain& domain)
+    : world_(world),
+      config_(config),
+      domain_(domain),
+      robot_(world, robot_params(config), world.start()),
+      history_(4096),
+      laser_(laser_params(config), &world, [this](rt::TimeNs t) { return history_.at(t); }, domain.now_ns()),
+      free_space_(FreeSpace::compute(world)),
+      coverage_(free_space_) {
+  t0_ns_ = domain.now_ns();
+  history_.add(domain.now_ns(), world.start());
+  truth_.reserve(1 << 20);
+  truth_.push_back({domain.now_ns(), world.start()});
+  arcos_pty_.attach(&domain);
+  scip_pty_.attach(&domain);
+}
+
+bool SimDevices::open(std::string* error) {
+  std::error_code ec;
+  std::filesystem::create_directories(config_.link_dir, ec);
+  return arcos_pty_.open(error) && scip_pty_.open(error) && arcos_pty_.link_to(arcos_link(), error) &&
+         scip_pty_.link_to(scip_link(), error);
+}
+
+void SimDevices::pump_p3dx_wire(rt::TimeNs t_ns) {
+  // What the controller produced now goes on the line after what is still being sent.
+  out_buf_.clear();
+  robot_.take_output(out_buf_);
+  if (!out_buf_.empty()) {
+    const rt::TimeNs byte_ns = config_.baud > 0 ? 10 * rt::kNsPerS / config_.baud : 0;
+    const rt::TimeNs start = std::max(wire_free_ns_, t_ns);
+    wire_free_ns_ = start + byte_ns * static_cast<rt::TimeNs>(out_buf_.size());
+    wire_.push_back({wire_free_ns_, out_buf_});
+  }
+  while (!wire_.empty() && wire_.front().due_ns <= t_ns) {
+    (void)arcos_pty_.write_master(wire_.front().bytes, 50);
+    wire_.pop_front();
+  }
+}
+
+void SimDevices::step_to(rt::TimeNs t_ns) {
+  std::uint8_t buf[1024];
+  // The host's bytes, stamped now (the host-to-robot line's time is not modelled).
+  for (;;) {
+    const drivers::IoResult r = arcos_pty_.read_master(buf, 0);
+    if (r.status != drivers::IoStatus::kOk || r.bytes == 0) break;
+    robot_.receive({buf, r.bytes}, t_ns);
+    std::lock_guard<std::mutex> lk(mu_);
+    log_.last_bytes_ns = t_ns;
+  }
+  for (;;) {
+    const drivers::IoResult r = scip_pty_.read_master(buf, 0);
+    if (r.status != drivers::IoStatus::kOk || r.bytes == 0) break;
+    laser_.receive({reinterpret_cast<const char*>(buf), r.bytes}, t_ns);
+  }
+  robot_.step(t_ns);
+  const p3dx::P3dxTelemetry tel = robot_.telemetry();
+  history_.add(t_ns, tel.true_pose);
+  {
+    std::lock_guard<std::mutex> lk(mu_);
+    const core::Pose2& last = truth_.back().pose;
+    distance_m_ += (tel.true_pose.translation() - last.translation()).norm();
+    truth_.push_back({t_ns, tel.true_pose});
+    const bool touching = world_.disk_collides(tel.true_pose.translation());
+    if (touching && !contact_) ++collisions_;
+    contact_ = touching;
+    const bool moving = std::abs(tel.v_mmps) > 1.0 || std::abs(tel.w_dps) > 0.5;
+    if (moving) {
+      log_.last_motion_ns = t_ns;
+      log_.stopped_at_ns = kNever;
+    } else if (log_.last_motion_ns >= 0 && log_.stopped_at_ns < 0) {
+      log_.stopped_at_ns = t_ns;
+    }
+    if (motors_were_enabled_ && !tel.motors_enabled) log_.motors_off_ns = t_ns;
+    if (tel.motors_enabled) log_.motors_off_ns = kNever;
+    motors_were_enabled_ = tel.motors_enabled;
+  }
+  laser_.step(t_ns);
+  {
+    // Coverage from what the laser really measured, from where it really was.
+    std::lock_guard<std::mutex> lk(mu_);
+    for (const UrgTruthScan& s : laser_.truth()) {
+      if (s.scan_index < truth_scans_seen_) continue;
+      truth_scans_seen_ = s.scan_index + 1;
+      const core::Pose2 T_bl = laser_.config().T_base_laser;
+      for (std::size_t k = 0; k < s.true_range_m.size(); ++k) {
+        const int step = s.start_step + static_cast<int>(k) * s.cluster;
+        const rt::TimeNs t_step = s.step0_time_ns + UrgEmulator::kScanPeriodNs * step / UrgEmulator::kAres;
+        const core::Pose2 T_wl = history_.at(t_step) * T_bl;
+        const double a = T_wl.th_rad + (step - UrgEmulator::kAfrt) * 2.0 * M_PI / UrgEmulator::kAres;
+        const double r = s.true_range_m[k] > 0.0 ? s.true_range_m[k] : kLaserRangeMax_m;
+        coverage_.add_beam(T_wl.translation(), a, r);
+      }
+      if (t95_s_ < 0.0 && coverage_.coverage() >= 0.95) {
+        t95_s_ = static_cast<double>(t_ns - t0_ns_) * 1e-9;
+        path95_m_ = distance_m_;
+      }
+    }
+  }
+  std::string out = laser_.take_output();
+  if (!out.empty()) (void)scip_pty_.write_master({reinterpret_cast<const std::uint8_t*>(out.data()), out.size()}, 50);
+  pump_p3dx_wire(t_ns);
+}
+
+void SimDevices::run(int slot) {
+  domain_.enter(slot, "devices");
+  rt::TimeNs next_tick = domain_.now_ns();
+  for (;;) {
+    if (stop_.load(std::memory_order_acquire) && domain_.now_ns() >= stop_at_ns_.load(std::memory_order_acquire)) break;
+    rt::TimeNs deadline = next_tick;
+    deadline = std::min(deadline, laser_.next_due_ns());
+    if (!wire_.empty()) deadline = std::min(deadline, wire_.front().due_ns);
+    rt::WaitSpec w;
+    w.deadline_ns = deadline;
+    w.fd = arcos_pty_.master_fd();
+    w.channel = rt::pty_channel(arcos_pty_.slave_path(), false);
+    w.fd2 = scip_pty_.master_fd();
+    w.channel2 = rt::pty_channel(scip_pty_.slave_path(), false);
+    if (domain_.wait(w, nullptr) == rt::WakeReason::kStopping) break;
+    const rt::TimeNs now = domain_.now_ns();
+    step_to(now);
+    while (next_tick <= now) next_tick += config_.tick_ns;
+  }
+  domain_.leave();
+}
+
+core::Pose2 SimDevices::true_pose_at(rt::TimeNs t_ns) const {
+  std::lock_guard<std::mutex> lk(mu_);
+  if (truth_.empty()) return {};
+  auto it = std::lower_bound(truth_.begin(), truth_.end(), t_ns,
+                             [](const TruthSample& s, rt::TimeNs t) { return s.t_ns < t; });
+  if (it == truth_.end()) return truth_.back().pose;
+  if (it == truth_.begin() || it->t_ns == t_ns) return it->pose;
+  const TruthSample& b = *it;
+  const TruthSample& a = *(it - 1);
+  const double f = static_cast<double>(t_ns - a.t_ns) / static_cast<double>(b.t_ns - a.t_ns);
+  return core::interpolate(a.pose, b.pose, f);
+}
+
+std::vector<TruthSample> SimDevices::truth() const {
+  std::lock_guard<std::mutex> lk(mu_);
+  return truth_;
+}
+
+double SimDevices::time_to_95_s() const {
+  std::lock_guard<std::mutex> lk(mu_);
+  return t95_s_;
+}
+
+double SimDevices::path_to_95_m() const {
+  std::lock_guard<std::mutex> lk(mu_);
+  return path95_m_;
+}
+
+double SimDevices::coverage() const {
+  std::lock_guard<std::mutex> lk(mu_);
+  return coverage_.coverage();
+}
+
+int SimDevices::collisions() const {
+  std::lock_guard<std::mutex> lk(mu_);
+  return collisions_;
+}
+
+double SimDevices::distance_m() const {
+  std::lock_guard<std::mutex> lk(mu_);
+  return distance_m_;
+}
+
+SimDevices::CommandLog SimDevices::command_log() const {
+  std::lock_guard<std::mutex> lk(mu_);
+  return log_;
+}
+
+}  // namespace splam::hil::sim
