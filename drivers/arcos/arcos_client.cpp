@@ -62,6 +62,9 @@ std::string ArcosParams::validate() const {
   if (angle_conv_rad < 0.0 || angle_conv_rad > 0.1) return bad("angle_conv_rad", std::to_string(angle_conv_rad), "must be 0 (subclass) or in (0, 0.1]");
   if (!(max_vel_mps > 0.0 && max_vel_mps <= 2.2)) return bad("max_vel_mps", std::to_string(max_vel_mps), "must be in (0, 2.2]");
   if (!(max_rotvel_dps > 0.0 && max_rotvel_dps <= 500.0)) return bad("max_rotvel_dps", std::to_string(max_rotvel_dps), "must be in (0, 500]");
+  for (const auto& [name, v] : {std::pair{"accel_mmps2", accel_mmps2}, std::pair{"decel_mmps2", decel_mmps2},
+                                std::pair{"rot_accel_dps2", rot_accel_dps2}, std::pair{"rot_decel_dps2", rot_decel_dps2}})
+    if (!(v >= 0.0 && v <= 5000.0)) return bad(name, std::to_string(v), "must be in [0, 5000] (0: the robot's own)");
   if (cmd_timeout_ms < 50 || cmd_timeout_ms > 10000) return bad("cmd_timeout_ms", std::to_string(cmd_timeout_ms), "must be in [50, 10000]");
   if (pulse_period_ms < 20 || pulse_period_ms > 500) return bad("pulse_period_ms", std::to_string(pulse_period_ms), "must be in [20, 500] (robot watchdog 2 s)");
   if (link_loss_ms < 150 || link_loss_ms > 500) return bad("link_loss_ms", std::to_string(link_loss_ms), "must be in [150, 500] (SIPs every 100 ms)");
@@ -344,6 +347,11 @@ void ArcosClient::on_handshake_packet(const Packet& p, TimeNs now_ns) {
   send_int(Cmd::kOpen, 1);
   send_int(Cmd::kSonar, params_.sonar ? 1 : 0);
   if (params_.request_config) send_int(Cmd::kConfig, 1);
+  // SETA and SETRA: a positive argument is the acceleration, a negative one the deceleration.
+  if (params_.accel_mmps2 > 0.0) send_int(Cmd::kSetA, static_cast<int>(std::lround(params_.accel_mmps2)));
+  if (params_.decel_mmps2 > 0.0) send_int(Cmd::kSetA, -static_cast<int>(std::lround(params_.decel_mmps2)));
+  if (params_.rot_accel_dps2 > 0.0) send_int(Cmd::kSetRa, static_cast<int>(std::lround(params_.rot_accel_dps2)));
+  if (params_.rot_decel_dps2 > 0.0) send_int(Cmd::kSetRa, -static_cast<int>(std::lround(params_.rot_decel_dps2)));
   if (params_.enable_motors) send_int(Cmd::kEnable, 1);
   hs_ = Hs::kOpening;
   // The first SIP is due within 100 ms of OPEN; a missing one counts against link_loss_ms.

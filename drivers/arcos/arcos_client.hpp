@@ -127,8 +127,8 @@ class ArcosClient {
   double sent_w_radps() const { return sent_w_radps_; }
   /// Events since the last call, cleared.
   std::uint32_t take_events() { return std::exchange(events_, 0u); }
-  /// The line speed in use now.
-  int baud() const { return port_.baud(); }
+  /// The line speed in use now (0 over TCP: no transmission time).
+  int baud() const { return port_.network() ? 0 : port_.baud(); }
   /// The port's waits go through `domain` (nullptr: real time); `tap` sees every byte (recorder).
   void attach_io(rt::TimeDomain* domain, drivers::IoTap* tap) { port_.attach(domain, tap); }
   /// The port's fd (tests wait on it), -1 when closed.

@@ -16,6 +16,11 @@ struct ArcosParams {
   double angle_conv_rad = 0.0;
   double max_vel_mps = 0.7;        // commands are clamped to these
   double max_rotvel_dps = 100.0;
+  // The robot's own ramps (SETA, SETRA after OPEN; 0: keep the firmware's, 300 mm/s^2 and
+  // 100 deg/s^2 on a P3DX). A stop is as quick as decel allows: the controller's braking distance
+  // must not assume more (the daemon sends its [control] brake_decel_mps2 here).
+  double accel_mmps2 = 0.0, decel_mmps2 = 0.0;
+  double rot_accel_dps2 = 0.0, rot_decel_dps2 = 0.0;
   int cmd_timeout_ms = 600;
   int pulse_period_ms = 250;       // keep-alive, at most 500 (robot watchdog is 2 s)
   int link_loss_ms = 300;          // no SIP for this long: link lost (SIPs every 100 ms: 3 missed)

@@ -3,6 +3,11 @@
 #include "rt/time_domain.hpp"
 
 #include <fcntl.h>
+#include <netdb.h>
+#include <netinet/in.h>
+#include <netinet/tcp.h>
+#include <poll.h>
+#include <sys/socket.h>
 #include <sys/file.h>
 #include <sys/stat.h>
 #include <termios.h>
@@ -97,7 +102,8 @@ SerialPort::SerialPort(SerialPort&& other) noexcept
       domain_(other.domain_),
       tap_(other.tap_),
       rx_channel_(other.rx_channel_),
-      tx_channel_(other.tx_channel_) {}
+      tx_channel_(other.tx_channel_),
+      network_(other.network_) {}
 
 SerialPort& SerialPort::operator=(SerialPort&& other) noexcept {
   if (this != &other) {
@@ -109,13 +115,77 @@ SerialPort& SerialPort::operator=(SerialPort&& other) noexcept {
     tap_ = other.tap_;
     rx_channel_ = other.rx_channel_;
     tx_channel_ = other.tx_channel_;
+    network_ = other.network_;
   }
   return *this;
 }
 
+namespace {
+
+/// "tcp:HOST:PORT" (a simulator's ARCOS port: MobileSim and AMRISim serve 8101): a connected,
+/// non-blocking socket, or -1 with the reason.
+int open_tcp(const std::string& spec, std::string& why) {
+  const std::string rest = spec.substr(4);
+  const auto colon = rest.rfind(':');
+  if (colon == std::string::npos || colon == 0 || colon + 1 == rest.size()) {
+    why = "expected tcp:HOST:PORT";
+    return -1;
+  }
+  const std::string host = rest.substr(0, colon), port = rest.substr(colon + 1);
+  addrinfo hints{};
+  hints.ai_family = AF_UNSPEC;
+  hints.ai_socktype = SOCK_STREAM;
+  addrinfo* res = nullptr;
+  if (const int e = ::getaddrinfo(host.c_str(), port.c_str(), &hints, &res); e != 0) {
+    why = std::string("cannot resolve: ") + ::gai_strerror(e);
+    return -1;
+  }
+  int fd = -1;
+  for (addrinfo* a = res; a != nullptr && fd < 0; a = a->ai_next) {
+    fd = ::socket(a->ai_family, a->ai_socktype | SOCK_NONBLOCK | SOCK_CLOEXEC, a->ai_protocol);
+    if (fd < 0) continue;
+    if (::connect(fd, a->ai_addr, a->ai_addrlen) != 0 && errno == EINPROGRESS) {
+      pollfd p{fd, POLLOUT, 0};
+      int soerr = 0;
+      socklen_t len = sizeof soerr;
+      if (::poll(&p, 1, 2000) == 1 && ::getsockopt(fd, SOL_SOCKET, SO_ERROR, &soerr, &len) == 0 && soerr == 0) break;
+      why = std::string("cannot connect: ") + (soerr != 0 ? std::strerror(soerr) : "timed out");
+      ::close(fd);
+      fd = -1;
+    } else if (errno != 0 && errno != EINPROGRESS) {
+      why = std::string("cannot connect: ") + std::strerror(errno);
+      ::close(fd);
+      fd = -1;
+    }
+  }
+  ::freeaddrinfo(res);
+  if (fd >= 0) {
+    const int one = 1;
+    ::setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one);  // small packets, sent at once
+  }
+  return fd;
+}
+
+}  // namespace
+
 bool SerialPort::open(const std::string& path, int baud, std::string* error) {
   close();
   path_ = path;
+  if (path.rfind("tcp:", 0) == 0) {
+    std::string why;
+    errno = 0;
+    const int fd = open_tcp(path, why);
+    if (fd < 0) {
+      set_error(error, path, why);
+      return false;
+    }
+    fd_ = fd;
+    baud_ = baud;
+    network_ = true;
+    rx_channel_ = tx_channel_ = -1;
+    return true;
+  }
+  network_ = false;
   const auto speed = baud_to_speed(baud);
   if (!speed) {
     set_error(error, path, "baud " + std::to_string(baud) + " is not a rate termios supports");
@@ -188,6 +258,10 @@ IoResult SerialPort::write_all(std::span<const std::uint8_t> data, int timeout_m
 
 bool SerialPort::set_baud(int baud) {
   if (fd_ < 0) return false;
+  if (network_) {  // no line speed on a socket (a simulator's HOSTBAUD is accepted and ignored)
+    baud_ = baud;
+    return true;
+  }
   const auto speed = baud_to_speed(baud);
   if (!speed) return false;
   termios tio{};
@@ -211,10 +285,16 @@ void SerialPort::flush_input() {
     }
     return;
   }
+  if (network_) {
+    std::uint8_t junk[256];
+    while (detail::fd_read_some(fd_, junk, 0).status == IoStatus::kOk) {
+    }
+    return;
+  }
   ::tcflush(fd_, TCIFLUSH);
 }
 
-bool SerialPort::drain() { return fd_ >= 0 && ::tcdrain(fd_) == 0; }
+bool SerialPort::drain() { return fd_ >= 0 && (network_ || ::tcdrain(fd_) == 0); }
 
 void SerialPort::close() {
   if (fd_ >= 0) {

@@ -38,7 +38,7 @@ class SerialPort {
   SerialPort(SerialPort&& other) noexcept;
   SerialPort& operator=(SerialPort&& other) noexcept;
 
-  /// Opens path (symlinks followed) at baud (any rate termios has a constant for: 9600..230400,
+  /// Opens path ("tcp:HOST:PORT" connects to a simulator's serial-over-TCP port instead; symlinks followed) at baud (any rate termios has a constant for: 9600..230400,
   /// 460800, 500000, ...). On failure returns false and, if error is given, a message naming the
   /// path and the reason (no such device, permission, not a tty, locked by another process, baud).
   bool open(const std::string& path, int baud, std::string* error);
@@ -67,6 +67,8 @@ class SerialPort {
   }
 
   bool is_open() const { return fd_ >= 0; }
+  /// Opened as tcp:HOST:PORT (no line speed, no transmission time).
+  bool network() const { return network_; }
   int fd() const { return fd_; }
   const std::string& path() const { return path_; }
 
@@ -77,6 +79,7 @@ class SerialPort {
   rt::TimeDomain* domain_ = nullptr;
   IoTap* tap_ = nullptr;
   int rx_channel_ = -1, tx_channel_ = -1;  // a simulated domain's byte counts (ptys only)
+  bool network_ = false;
 };
 
 }  // namespace splam::drivers

@@ -13,6 +13,11 @@ void read_section(TableReader& t, drivers::arcos::ArcosParams& out) {
   t.get("angle_conv_rad", out.angle_conv_rad, 0.0, 0.1);
   t.get("max_vel_mps", out.max_vel_mps, 0.01, 2.2);
   t.get("max_rotvel_dps", out.max_rotvel_dps, 1.0, 500.0);
+  // The robot's ramps (0: the firmware's own); decel 0 takes [control] brake_decel_mps2.
+  t.get("accel_mmps2", out.accel_mmps2, 0.0, 5000.0);
+  t.get("decel_mmps2", out.decel_mmps2, 0.0, 5000.0);
+  t.get("rot_accel_dps2", out.rot_accel_dps2, 0.0, 5000.0);
+  t.get("rot_decel_dps2", out.rot_decel_dps2, 0.0, 5000.0);
   t.get("cmd_timeout_ms", out.cmd_timeout_ms, 50, 10'000);
   t.get("pulse_period_ms", out.pulse_period_ms, 20, 500);
   t.get("link_loss_ms", out.link_loss_ms, 150, 500);
@@ -40,6 +45,9 @@ drivers::arcos::ArcosParams arcos_params(const SplamConfig& c) {
   p.port = c.serial.arcos.path;
   p.baud = c.serial.arcos.baud;
   p.reconnect_period_ms = c.serial.arcos.reconnect_period_ms;
+  // The robot must brake as hard as the controller's safety zone assumes: the P3DX firmware's
+  // 300 mm/s^2 against 0.8 m/s^2 planned made a stop 2.7 times longer than the zone.
+  if (p.decel_mmps2 <= 0.0) p.decel_mmps2 = c.control.brake_decel_mps2 * 1000.0;
   return p;
 }
 

@@ -40,7 +40,8 @@ TEST_CASE("config: the robot and sim configs say what they should", "[host]") {
   CHECK(robot.rt.lock_memory);
   CHECK(robot.rt.control.priority > robot.rt.localization.priority);
   CHECK(robot.rt.planner.priority == 0);
-  CHECK(robot.serial.arcos.path == "/dev/ttyUSB0");
+  CHECK(robot.serial.arcos.path == "/dev/p3dx");  // the udev links of systemd/
+  CHECK(robot.serial.scip.path == "/dev/urg");
   CHECK(robot.serial.arcos.baud == 9600);
   const auto sim = load_config(dir / "sim.toml");
   CHECK_FALSE(sim.rt.lock_memory);

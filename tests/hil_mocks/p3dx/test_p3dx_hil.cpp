@@ -560,3 +560,24 @@ TEST_CASE("p3dx hil: real time, the robot goes silent and comes back: reconnects
   CHECK(c.stats().handshake_restarts < 40);
   runner.stop();
 }
+
+TEST_CASE("p3dx hil: the client sets the robot's ramps, so a stop is as short as the controller plans", "[hil][p3dx]") {
+  arcos::ArcosParams cp = client_params();
+  cp.decel_mmps2 = 800.0;
+  cp.accel_mmps2 = 300.0;
+  Rig rig({}, cp);
+  REQUIRE(rig.connect());
+  CHECK(rig.emu.params().decel_mmps2 == Approx(800.0));
+  CHECK(rig.emu.params().accel_mmps2 == Approx(300.0));
+  REQUIRE(rig.run_until([&] {
+    rig.client.set_velocity(0.5, 0.0, rig.now);
+    return rig.emu.telemetry().v_mmps >= 499.0;
+  }, 5000));
+  const TimeNs t_stop = rig.now;
+  REQUIRE(rig.run_until([&] {
+    rig.client.set_velocity(0.0, 0.0, rig.now);
+    return std::abs(rig.emu.telemetry().v_mmps) < 1.0;
+  }, 5000));
+  // 0.5 m/s at 0.8 m/s^2: 0.625 s, plus a tick and the line (the firmware's 0.3 m/s^2: 1.67 s).
+  CHECK(static_cast<double>(rig.now - t_stop) * 1e-9 < 0.8);
+}

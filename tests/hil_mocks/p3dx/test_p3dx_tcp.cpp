@@ -8,7 +8,11 @@
 #include <sys/socket.h>
 #include <unistd.h>
 
+#include <cmath>
+#include <filesystem>
 #include <vector>
+
+#include "drivers/arcos/arcos_client.hpp"
 
 #include "drivers/arcos/arcos_codec.hpp"
 #include "hil_mocks/p3dx/p3dx_pty_server.hpp"
@@ -108,4 +112,72 @@ TEST_CASE("p3dx tcp: handshake and SIPs over TCP, a second client is served afte
     pump_and_read(server, -1, now, 2);
     CHECK_FALSE(server.tcp_client_connected());
   }
+}
+
+namespace {
+
+/// The ARCOS client drives the emulated P3DX through a fixed script over `wire` ("pty" or "tcp")
+/// in lockstep; returns the client's odometry at the end.
+core::Pose2 drive_script(const std::string& wire) {
+  hil::World world = hil::World::load_string(hil::test::kHall30m, "hall");
+  P3dxParams ep;
+  ep.left_wheel_error = 0.004;
+  ep.noise_m_per_sqrt_m = 0.003;
+  ep.seed = 11;
+  P3dxEmulator emu(world, ep);
+  P3dxPtyServer server(emu);
+  std::string err;
+  REQUIRE(server.open(&err));
+  REQUIRE(server.listen_tcp(0, &err));
+  const std::string link = (std::filesystem::temp_directory_path() / ("splam-tcp-" + std::to_string(::getpid()))).string();
+  REQUIRE(server.link_to(link, &err));
+  arcos::ArcosClient client;
+  arcos::ArcosParams cp;
+  cp.port = wire == "tcp" ? "tcp:127.0.0.1:" + std::to_string(server.tcp_port()) : link;
+  REQUIRE(client.configure(cp, &err) == arcos::ArcosStatus::kOk);
+  TimeNs now = 0;
+  REQUIRE(client.activate(now, &err) == arcos::ArcosStatus::kOk);
+  auto tick = [&] {
+    now += 10'000'000;
+    if (server.pump(now) > 0) {
+      pollfd p{client.port_fd(), POLLIN, 0};
+      ::poll(&p, 1, 100);
+    }
+    const auto tx = client.stats().bytes_tx;
+    client.step(now);
+    if (client.stats().bytes_tx != tx) {
+      pollfd p{wire == "tcp" ? -1 : server.master_fd(), POLLIN, 0};
+      ::poll(&p, 1, wire == "tcp" ? 5 : 100);  // the socket's bytes: the next pump's poll finds them
+    }
+  };
+  for (int i = 0; i < 400 && !(client.state() == arcos::ClientState::kActive && client.robot().motors_enabled); ++i) tick();
+  REQUIRE(client.state() == arcos::ClientState::kActive);
+  // 3 s ahead at 0.3 m/s, 2 s turning at 0.5 rad/s, then stop.
+  for (int i = 0; i < 500; ++i) {
+    const double t_s = i * 0.01;
+    client.set_velocity(t_s < 3.0 ? 0.3 : 0.0, t_s >= 3.0 && t_s < 5.0 ? 0.5 : 0.0, now);
+    tick();
+  }
+  for (int i = 0; i < 300; ++i) {
+    client.set_velocity(0.0, 0.0, now);
+    tick();
+  }
+  const auto t = emu.telemetry();
+  // The client's odometry is the emulator's to the counter resolution, whichever the wire.
+  CHECK(std::abs(client.robot().odom.x_m - t.odom_pose_mm.x_m * 1e-3) <= 0.0005 + 1e-9);
+  CHECK(std::abs(client.robot().odom.y_m - t.odom_pose_mm.y_m * 1e-3) <= 0.0005 + 1e-9);
+  client.deactivate(now);
+  std::filesystem::remove(link);
+  return client.robot().odom;
+}
+
+}  // namespace
+
+TEST_CASE("p3dx tcp: the ARCOS client over tcp:HOST:PORT gives the odometry it gives over a pty", "[hil][p3dx]") {
+  const core::Pose2 pty = drive_script("pty");
+  const core::Pose2 tcp = drive_script("tcp");
+  CHECK(std::hypot(pty.x_m, pty.y_m) > 0.8);  // it drove
+  CHECK(std::abs(tcp.x_m - pty.x_m) < 0.005);
+  CHECK(std::abs(tcp.y_m - pty.y_m) < 0.005);
+  CHECK(std::abs(core::wrap_angle(tcp.th_rad - pty.th_rad)) < 0.01);
 }
