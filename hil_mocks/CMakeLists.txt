@@ -1,18 +1,7 @@
-# splam_hil: the world model, the emulated P3DX and URG-04LX, fault injection, stream recording.
-# Files named main_*.cpp are executables (main_p3dx_sim.cpp -> p3dx-sim), the rest the library.
+# splam_hil: the world model, the emulated P3DX and URG-04LX, the simulated robot of splamd --sim,
+# the lockstep harness. A library only: it imports nothing above it (its executables, which read
+# firmware_host's config and write its outputs, are firmware_host/main_*.cpp).
 file(GLOB_RECURSE srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
-set(mains ${srcs})
-list(FILTER srcs EXCLUDE REGEX "/main_[^/]*\\.cpp$")
-list(FILTER mains INCLUDE REGEX "/main_[^/]*\\.cpp$")
 add_library(splam_hil STATIC ${srcs})
 target_include_directories(splam_hil PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(splam_hil PUBLIC splam_core splam_rt splam_drivers nlohmann_json::nlohmann_json)
-foreach(m ${mains})
-  get_filename_component(stem ${m} NAME_WE)
-  string(REGEX REPLACE "^main_" "" exe ${stem})
-  string(REPLACE "_" "-" exe ${exe})
-  add_executable(${exe} ${m} $<TARGET_OBJECTS:splam_alloc_hook>)
-  target_link_libraries(${exe} PRIVATE splam_hil splam_host)
-  add_dependencies(${exe} splam_config_copy)
-  install(TARGETS ${exe} RUNTIME DESTINATION bin)
-endforeach()

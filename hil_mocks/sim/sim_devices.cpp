@@ -110,7 +110,8 @@ void SimDevices::step_to(rt::TimeNs t_ns) {
     const core::Pose2& last = truth_.back().pose;
     distance_m_ += (tel.true_pose.translation() - last.translation()).norm();
     truth_.push_back({t_ns, tel.true_pose});
-    const bool touching = world_.disk_collides(tel.true_pose.translation());
+    // A contact: the disk on a wall, or the emulator's own bumper (between two samples).
+    const bool touching = world_.disk_collides(tel.true_pose.translation()) || tel.bumped;
     if (touching && !contact_) ++collisions_;
     contact_ = touching;
     const bool moving = std::abs(tel.v_mmps) > 1.0 || std::abs(tel.w_dps) > 0.5;
