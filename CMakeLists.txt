@@ -36,6 +36,7 @@ find_package(ZLIB REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(LIBUSB REQUIRED IMPORTED_TARGET libusb-1.0)
 pkg_check_modules(TOMLPP REQUIRED IMPORTED_TARGET tomlplusplus)
+pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
 find_package(Catch2 2.13 REQUIRED)
 find_package(benchmark QUIET)
 
@@ -58,4 +59,5 @@ if(BUILD_TESTING)
 endif()
 
 install(DIRECTORY config/ DESTINATION share/splamd/config)
-install(DIRECTORY systemd/ DESTINATION share/splamd/systemd)
+# The unit, udev rules, sysusers entry, /etc config and the Debian package (make install, make package).
+include(cmake/packaging.cmake)

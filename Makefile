@@ -3,7 +3,10 @@
 SHELL := /bin/bash
 JOBS ?= $(shell nproc)
 DEB_PACKAGES := build-essential cmake pkg-config git libeigen3-dev libspdlog-dev libfmt-dev \
-  libusb-1.0-0-dev catch2 libtomlplusplus-dev nlohmann-json3-dev libbenchmark-dev zlib1g-dev
+  libusb-1.0-0-dev catch2 libtomlplusplus-dev nlohmann-json3-dev libbenchmark-dev zlib1g-dev \
+  libsystemd-dev systemd dpkg-dev file
+# make install: where `cmake --install` puts the tree (the unit, rules and config with it).
+PREFIX ?= /usr/local
 
 ifeq ($(SANITIZE),1)
   BUILD_DIR ?= build-asan
@@ -23,7 +26,7 @@ else
 endif
 CTEST_FLAGS += --output-on-failure --timeout 900 -j $(JOBS)
 
-.PHONY: logs all deps configure build test bench demo eval clean
+.PHONY: logs all deps configure build test bench demo eval install package clean
 
 all: build
 
@@ -62,6 +65,15 @@ logs: build
 # $(BUILD_DIR)/eval/explore/table.md. SEEDS="1 2" WORLDS="office" narrow it.
 eval: build
 	@bash firmware_host/scripts/eval_explore.sh $(BUILD_DIR) "$(or $(SEEDS),1 2 3 4 5 6 7 8 9 10)" "$(or $(WORLDS),corridors rotunda office twin-wards atrium)"
+
+# The executables, configs, systemd unit, udev rules and sysusers entry under $(PREFIX) (the config
+# in $(PREFIX)/etc/splamd, /etc/splamd for PREFIX=/usr); systemd/README.md says how to enable it.
+install: build
+	cmake --install $(BUILD_DIR) --prefix $(PREFIX)
+
+# The Debian package, $(BUILD_DIR)/splamd_<version>_amd64.deb (cmake/packaging.cmake).
+package: build
+	cd $(BUILD_DIR) && cpack -G DEB
 
 clean:
 	rm -rf build build-asan build-tsan

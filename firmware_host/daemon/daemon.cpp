@@ -1,0 +1,1289 @@
+#include "firmware_host/daemon/daemon.hpp"
+
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <bit>
+#include <chrono>
+#include <cmath>
+#include <csignal>
+#include <cstdarg>
+#include <cstdio>
+#include <fstream>
+#include <memory>
+#include <numbers>
+#include <optional>
+#include <sstream>
+#include <thread>
+#include <vector>
+
+#include "core/control/controller.hpp"
+#include "core/localization/graph_mapper.hpp"
+#include "core/localization/localizer.hpp"
+#include "core/planner/srt_explorer.hpp"
+#include "drivers/arcos/arcos_client.hpp"
+#include "drivers/scip/urg_client.hpp"
+#include "firmware_host/common/exit_codes.hpp"
+#include "firmware_host/common/paths.hpp"
+#include "firmware_host/config/config.hpp"
+#include "firmware_host/daemon/ctl_socket.hpp"
+#include "firmware_host/daemon/messages.hpp"
+#include "firmware_host/daemon/replay_feeder.hpp"
+#include "firmware_host/daemon/sd_notify.hpp"
+#include "firmware_host/io/map_export.hpp"
+#include "firmware_host/io/run_outputs.hpp"
+#include "firmware_host/record/recording.hpp"
+#include "hil_mocks/sim/sim_devices.hpp"
+#include "hil_mocks/world/world.hpp"
+#include "rt/alloc_counter.hpp"
+#include "rt/mailbox.hpp"
+#include "rt/mpsc_ring.hpp"
+#include "rt/rt_setup.hpp"
+#include "rt/spsc_ring.hpp"
+#include "rt/time_domain.hpp"
+
+namespace splam::host::daemon {
+
+namespace fs = std::filesystem;
+using core::Pose2;
+using core::Vec2;
+
+namespace {
+
+volatile std::sig_atomic_t g_signal = 0;
+void on_signal(int s) { g_signal = s; }
+
+// Cycles: each thread also wakes on its input (bytes, a pose, a command), so these only bound how
+// late a timeout, a keep-alive or a stale-pose stop can be.
+constexpr TimeNs kArcosPeriodNs = 50 * rt::kNsPerMs;
+constexpr TimeNs kControlPeriodNs = 50 * rt::kNsPerMs;
+constexpr TimeNs kSupervisorPeriodNs = 100 * rt::kNsPerMs;
+constexpr TimeNs kIoPeriodNs = 100 * rt::kNsPerMs;
+constexpr TimeNs kPlannerIdleNs = 200 * rt::kNsPerMs;
+constexpr double kBlockedGiveUp_s = 6.0;       // a goal braked for this long is given up
+constexpr double kOdomExtrapolateMax_s = 0.3;  // beyond the last SIP, at its speed, at most this
+constexpr double kLowBatteryV = 11.5;
+constexpr std::size_t kLatencyCapacity = 1 << 21;
+
+double wrap_pi(double a) { return std::remainder(a, 2.0 * std::numbers::pi); }
+
+/// Atomic replacement of an output: written beside it, then renamed over it.
+template <typename Fn>
+bool atomic_write(const fs::path& path, Fn&& write, std::string& err) {
+  fs::path tmp = path;
+  tmp += ".tmp";
+  if (!write(tmp, err)) return false;
+  std::error_code ec;
+  fs::rename(tmp, path, ec);
+  if (ec) {
+    err = path.string() + ": " + ec.message();
+    return false;
+  }
+  return true;
+}
+
+/// Splits what a port moved into recorder chunks. [rt]
+class RecordTap final : public drivers::IoTap {
+ public:
+  RecordTap(rt::SpscRing<ByteChunk, 2048>& ring, const rt::Clock& clock, record::Stream rx, record::Stream tx)
+      : ring_(ring), clock_(clock), rx_(rx), tx_(tx) {}
+  void on_read(std::span<const std::uint8_t> b) override { push(rx_, b); }
+  void on_written(std::span<const std::uint8_t> b) override { push(tx_, b); }
+  bool enabled = false;
+
+ private:
+  void push(record::Stream s, std::span<const std::uint8_t> b) {
+    if (!enabled) return;
+    const TimeNs t = clock_.now_ns();
+    while (!b.empty()) {
+      ByteChunk c;
+      c.t_ns = t;
+      c.stream = static_cast<std::uint8_t>(s);
+      c.len = static_cast<std::uint16_t>(std::min(b.size(), c.data.size()));
+      std::copy_n(b.begin(), c.len, c.data.begin());
+      (void)ring_.try_push(c);  // a full ring drops and counts (reported)
+      b = b.subspan(c.len);
+    }
+  }
+  rt::SpscRing<ByteChunk, 2048>& ring_;
+  const rt::Clock& clock_;
+  record::Stream rx_, tx_;
+};
+
+/// The map and tree as the io thread draws them (made on the planner thread, handed over whole).
+struct MapSnapshot {
+  std::vector<io::MapSpline> splines;
+  std::vector<std::array<Vec2, 2>> tree_edges;
+};
+
+struct StatusMsg {
+  TimeNs t_ns = 0;
+  std::uint64_t scans = 0;
+  int features = 0, nodes = 0;
+  double quality = 0.0;
+  std::uint8_t explorer_state = 0;
+  bool paused = false, robot_connected = false, laser_streaming = false;
+  double battery_v = 0.0;
+};
+
+class Daemon {
+ public:
+  Daemon(const DaemonOptions& o, SplamConfig cfg, std::string config_text)
+      : opt_(o), cfg_(std::move(cfg)), config_text_(std::move(config_text)) {}
+  int run();
+
+ private:
+  // Set-up.
+  int prepare();
+  void start_thread(std::thread& t, int slot, void (Daemon::*body)());
+  void event(const char* fmt, ...) __attribute__((format(printf, 2, 3)));
+  bool shutting_down() const { return shutdown_.load(std::memory_order_acquire); }
+  void begin_shutdown(const char* why);
+
+  // Threads.
+  void arcos_thread();
+  void scip_thread();
+  void localization_thread();
+  void control_thread();
+  void planner_thread();
+  void supervisor_thread();
+  void io_thread();
+
+  // Helpers.
+  Pose2 odom_at(TimeNs t_ns) const;
+  void drain_io(bool final_pass);
+  void write_outputs(bool final_pass);
+  std::string status_text() const;
+  void handle_ctl(const CtlRequest& r, std::string& reply);
+
+  DaemonOptions opt_;
+  SplamConfig cfg_;
+  std::string config_text_;
+  std::unique_ptr<rt::TimeDomain> domain_;
+  rt::SimTimeDomain* sim_domain_ = nullptr;
+  std::optional<hil::World> world_;
+  std::unique_ptr<hil::sim::SimDevices> devices_;
+  std::unique_ptr<ReplayFeeder> feeder_;
+  Pose2 start_pose_;
+  fs::path out_;
+  TimeNs t0_ns_ = 0;
+  std::chrono::steady_clock::time_point wall0_;
+
+  // Hand-overs.
+  rt::SpscRing<OdomMsg, 64> odom_ring_;
+  rt::Mailbox<RobotMsg> robot_box_;
+  rt::SpscRing<ScanMsg, 8> scan_ring_;
+  rt::SpscRing<PoseMsg, 8> pose_ring_;
+  rt::SpscRing<CommandMsg, 32> cmd_ring_;
+  rt::SpscRing<GoalResultMsg, 16> result_ring_;
+  rt::Mailbox<PlannerMsg> planner_box_;
+  rt::SpscRing<TrajMsg, 1024> traj_ring_;
+  rt::MpscRing<EventMsg> event_ring_{1024};
+  rt::SpscRing<ByteChunk, 2048> arcos_rec_ring_, scip_rec_ring_;
+  rt::SpscRing<CtlMsg, 16> ctl_ring_;
+  rt::Mailbox<StatusMsg> status_box_;
+  std::atomic<MapSnapshot*> snapshot_{nullptr};
+  std::atomic<bool> paused_{false};
+  std::atomic<bool> held_by_robot_{false};  // the robot's own stop button: held until resume
+  std::atomic<bool> shutdown_{false};
+  std::atomic<bool> arcos_done_{false}, scip_done_{false};
+  std::atomic<bool> laser_streaming_{false};
+  std::atomic<std::uint64_t> scans_done_{0};
+  std::atomic<TimeNs> last_scan_ns_{0};
+  std::atomic<std::uint64_t> stale_commands_{0}, dropped_scans_{0};
+  std::atomic<std::uint64_t> allocations_{0};
+  std::atomic<int> features_{0};
+  std::uint64_t max_scans_ = 0;  // replay: the recorded run's scan count
+  const char* shutdown_reason_ = "";
+
+  // Localization <-> planner: the planner works on the localizer and the last scan only while the
+  // localization thread waits for the next one (plan_done_ == plan_go_ hands them back).
+  std::atomic<std::uint64_t> plan_go_{0}, plan_done_{0};
+  std::unique_ptr<core::Localizer> loc_;
+  std::unique_ptr<core::GraphMapper> graph_;
+  std::unique_ptr<core::SrtExplorer> srt_;
+  std::unique_ptr<ScanMsg> loc_scan_;  // the scan being localized / planned on
+  core::LocalizationResult plan_in_;
+  std::uint64_t plan_scan_index_ = 0;
+  double plan_t_s_ = 0.0;
+
+  // Localization thread's odometry history.
+  std::array<OdomMsg, 256> odom_hist_{};
+  std::size_t odom_count_ = 0, odom_head_ = 0;
+
+  // Measured inside.
+  std::vector<float> latency_us_, latency_e2e_us_;  // reserved at start: no allocation while running
+  std::atomic<std::size_t> n_latency_{0}, n_e2e_{0};
+
+  // io thread's.
+  std::vector<io::TrajectoryRow> rows_;
+  std::vector<TrajMsg> traj_;
+  std::unique_ptr<MapSnapshot> snap_;
+  io::EventLog events_;
+  record::RecordingWriter recorder_;
+  bool recording_ = false;
+  std::uint64_t recorded_chunks_ = 0;
+  std::string record_error_;
+  CtlServer ctl_;
+  bool ctl_open_ = false;
+  SystemdNotifier notifier_;
+  std::chrono::steady_clock::time_point last_refresh_{};
+  std::chrono::steady_clock::time_point last_status_{};
+  std::uint64_t write_failures_ = 0;
+  RecordTap* arcos_tap_ = nullptr;
+  RecordTap* scip_tap_ = nullptr;
+  std::unique_ptr<RecordTap> arcos_tap_owned_, scip_tap_owned_;
+  int exit_code_ = kExitOk;
+};
+
+void Daemon::event(const char* fmt, ...) {
+  EventMsg m;
+  m.t_ns = domain_ ? domain_->now_ns() : 0;
+  va_list ap;
+  va_start(ap, fmt);
+  std::vsnprintf(m.text.data(), m.text.size(), fmt, ap);
+  va_end(ap);
+  (void)event_ring_.try_push(m);
+}
+
+void Daemon::begin_shutdown(const char* why) {
+  if (shutdown_.exchange(true)) return;
+  shutdown_reason_ = why;
+  event("shutting down: %s", why);
+  for (int e = 0; e <= kEvShutdown; ++e) domain_->post(e);
+}
+
+void Daemon::start_thread(std::thread& t, int /*slot*/, void (Daemon::*body)()) {
+  t = std::thread([this, body] { (this->*body)(); });
+}
+
+// --- arcos ---------------------------------------------------------------------------------------
+
+void Daemon::arcos_thread() {
+  domain_->enter(kSlotArcos, "arcos");
+  drivers::arcos::ArcosClient client;
+  std::string err;
+  const drivers::arcos::ArcosParams params = arcos_params(cfg_);
+  if (client.configure(params, &err) != drivers::arcos::ArcosStatus::kOk) {
+    event("arcos: %s", err.c_str());
+    begin_shutdown("bad [arcos] parameters");
+  }
+  client.attach_io(domain_.get(), arcos_tap_);
+  if (client.activate(domain_->now_ns(), &err) != drivers::arcos::ArcosStatus::kOk)
+    event("arcos: %s (retrying)", err.c_str());
+  const int rx_channel = rt::pty_channel(params.port, true);
+  const TimeNs stale_ns = static_cast<TimeNs>(cfg_.control.pose_timeout_s * 1e9);
+  TimeNs next = domain_->now_ns();
+  std::uint64_t seen_cmd = 0, last_sip = 0;
+  bool counting = false;
+  std::uint64_t a0 = 0;
+  bool was_enabled = false;
+  drivers::arcos::ClientState last_state = client.state();
+  while (!shutting_down()) {
+    rt::WaitSpec w;
+    w.deadline_ns = next;
+    w.fd = client.port_fd();
+    w.channel = w.fd >= 0 ? rx_channel : -1;
+    w.event = kEvCommand;
+    if (domain_->wait(w, &seen_cmd) == rt::WakeReason::kStopping) break;
+    const TimeNs now = domain_->now_ns();
+    if (counting) a0 = rt::thread_allocations();
+    CommandMsg c;
+    bool have = false;
+    TimeNs e2e_arrival = 0;
+    while (cmd_ring_.try_pop(c)) {
+      have = true;
+      if (c.arrival_mono_ns != 0) e2e_arrival = c.arrival_mono_ns;
+    }
+    if (have) {
+      // The last line of defence: a command from a pose older than its timeout is a stop.
+      const bool stale = now - c.pose_stamp_ns > stale_ns;
+      if (stale) stale_commands_.fetch_add(1, std::memory_order_relaxed);
+      const bool hold = stale || paused_.load() || held_by_robot_.load();
+      client.set_velocity(hold ? 0.0 : c.v_mps, hold ? 0.0 : c.w_radps, now);
+    }
+    client.step(now);
+    if (e2e_arrival != 0) {
+      const std::size_t i = n_e2e_.fetch_add(1);
+      if (i < latency_e2e_us_.size())
+        latency_e2e_us_[i] = static_cast<float>(static_cast<double>(rt::monotonic_now_ns() - e2e_arrival) * 1e-3);
+    }
+    const drivers::arcos::RobotState& rs = client.robot();
+    if (rs.sip_count != last_sip) {
+      last_sip = rs.sip_count;
+      // Stamped when its first byte left the robot: arrival minus its time on the wire.
+      const TimeNs wire_ns = client.baud() > 0 ? static_cast<TimeNs>(rs.wire_bytes) * 10 * rt::kNsPerS / client.baud() : 0;
+      OdomMsg o{rs.stamp_ns - wire_ns, rs.odom, rs.v_mps, rs.w_radps};
+      (void)odom_ring_.try_push(o);
+      RobotMsg m;
+      m.stamp_ns = o.stamp_ns;
+      m.sip_count = rs.sip_count;
+      m.odom = rs.odom;
+      m.v_mps = rs.v_mps;
+      m.w_radps = rs.w_radps;
+      m.battery_v = rs.battery_v;
+      m.connected = client.state() == drivers::arcos::ClientState::kActive;
+      m.motors_enabled = rs.motors_enabled;
+      m.estop = rs.estop_pressed;
+      m.stall = rs.left_stall || rs.right_stall;
+      m.front_bumpers = rs.front_bumpers;
+      m.rear_bumpers = rs.rear_bumpers;
+      for (std::size_t k = 0; k < m.sonar_range_m.size() && k < rs.sonar_range_m.size(); ++k)
+        m.sonar_range_m[k] = rs.sonar_range_m[k];
+      robot_box_.write(m);
+      // Motors turned off from the robot (its stop button): held until `splamd ctl resume`.
+      if (was_enabled && !rs.motors_enabled && !held_by_robot_.load()) {
+        held_by_robot_.store(true);
+        event("the robot's motors were disabled on the robot: holding still until `splamd ctl resume`");
+      }
+      was_enabled = rs.motors_enabled;
+    }
+    const std::uint32_t ev = client.take_events();
+    if (ev & drivers::arcos::kEventConnected) event("p3dx: connected (%s)", client.identity().subclass.c_str());
+    if (ev & drivers::arcos::kEventLinkLost) event("p3dx: link lost");
+    if (ev & drivers::arcos::kEventReconnected) event("p3dx: reconnected");
+    if (ev & drivers::arcos::kEventBumper) event("p3dx: bumper");
+    if (ev & drivers::arcos::kEventStall) event("p3dx: wheel stall");
+    if (ev & drivers::arcos::kEventCmdTimeout) event("p3dx: command timed out, stopped");
+    if (ev & drivers::arcos::kEventOdomGap) event("p3dx: odometry gap (new session)");
+    if (client.state() != last_state) last_state = client.state();
+    if (counting) allocations_.fetch_add(rt::thread_allocations() - a0, std::memory_order_relaxed);
+    counting = client.state() == drivers::arcos::ClientState::kActive;
+    while (next <= now) next += kArcosPeriodNs;
+  }
+  // Stop first, then motors off and CLOSE (deactivate), whatever else is going on.
+  const TimeNs now = domain_->now_ns();
+  client.set_velocity(0.0, 0.0, now);
+  client.step(now);
+  client.deactivate(domain_->now_ns());
+  arcos_done_.store(true);
+  domain_->leave();
+}
+
+// --- scip ----------------------------------------------------------------------------------------
+
+void Daemon::scip_thread() {
+  domain_->enter(kSlotScip, "scip");
+  drivers::scip::UrgClient client(*domain_);
+  const drivers::scip::UrgConfig uc = urg_config(cfg_);
+  if (client.configure(uc) != drivers::scip::ConfigError::kOk) {
+    event("scip: bad [scip] parameters");
+    begin_shutdown("bad [scip] parameters");
+  }
+  client.attach_io(domain_.get(), scip_tap_);
+  auto msg = std::make_unique<ScanMsg>();
+  bool reported = false;
+  bool counting = false;
+  while (!shutting_down()) {
+    if (client.state() == drivers::scip::ClientState::kInactive) {
+      if (!client.activate()) {
+        if (!reported) event("urg: not ready (%s); retrying", std::string(drivers::scip::urg_error_text(client.last_error())).c_str());
+        reported = true;
+        domain_->sleep_until(domain_->now_ns() + 1 * rt::kNsPerS);
+        continue;
+      }
+      event("urg: streaming (%s, firmware %s)", client.info().serial.c_str(), client.info().firmware.c_str());
+      reported = false;
+      laser_streaming_.store(true);
+    }
+    const std::uint64_t a0 = rt::thread_allocations();
+    const drivers::scip::ReadResult r = client.read(&msg->scan, 100);
+    if (r == drivers::scip::ReadResult::kScan) {
+      msg->arrival_mono_ns = rt::monotonic_now_ns();
+      if (scan_ring_.try_push(*msg))
+        domain_->post(kEvScan);
+      else
+        dropped_scans_.fetch_add(1, std::memory_order_relaxed);
+      if (counting) allocations_.fetch_add(rt::thread_allocations() - a0, std::memory_order_relaxed);
+      counting = true;
+    } else if (r == drivers::scip::ReadResult::kRecovering || r == drivers::scip::ReadResult::kDisconnected) {
+      if (laser_streaming_.exchange(false))
+        event("urg: %s (%s)", r == drivers::scip::ReadResult::kDisconnected ? "disconnected" : "recovering",
+              std::string(drivers::scip::urg_error_text(client.last_error())).c_str());
+      counting = false;
+    } else if (r == drivers::scip::ReadResult::kNoScan && client.state() == drivers::scip::ClientState::kActive &&
+               !laser_streaming_.exchange(true)) {
+      event("urg: streaming again");
+    }
+  }
+  client.deactivate();
+  scip_done_.store(true);
+  domain_->leave();
+}
+
+// --- localization --------------------------------------------------------------------------------
+
+Pose2 Daemon::odom_at(TimeNs t) const {
+  if (odom_count_ == 0) return {};
+  auto at = [&](std::size_t k) -> const OdomMsg& {  // k-th newest, 0 = newest
+    return odom_hist_[(odom_head_ + odom_hist_.size() - 1 - k) % odom_hist_.size()];
+  };
+  const OdomMsg& newest = at(0);
+  if (t >= newest.stamp_ns) {
+    const double dt = std::min(static_cast<double>(t - newest.stamp_ns) * 1e-9, kOdomExtrapolateMax_s);
+    const double ds = newest.v_mps * dt, dth = newest.w_radps * dt;
+    return newest.odom * Pose2{ds * std::cos(0.5 * dth), ds * std::sin(0.5 * dth), dth};
+  }
+  for (std::size_t k = 1; k < odom_count_; ++k) {
+    const OdomMsg& a = at(k);
+    if (a.stamp_ns <= t) {
+      const OdomMsg& b = at(k - 1);
+      const double f = static_cast<double>(t - a.stamp_ns) / static_cast<double>(std::max<TimeNs>(1, b.stamp_ns - a.stamp_ns));
+      return core::interpolate(a.odom, b.odom, f);
+    }
+  }
+  return at(odom_count_ - 1).odom;
+}
+
+void Daemon::localization_thread() {
+  domain_->enter(kSlotLocalization, "localization");
+  std::uint64_t seen_scan = 0, seen_done = 0;
+  std::uint64_t scan_index = 0;
+  PoseMsg pose;
+  bool first = true;
+  while (!shutting_down()) {
+    // The planner may still be working on the localizer and the last scan.
+    if (plan_done_.load(std::memory_order_acquire) != plan_go_.load(std::memory_order_acquire)) {
+      if (domain_->wait(rt::WaitSpec{domain_->now_ns() + rt::kNsPerS, -1, -1, kEvPlanDone}, &seen_done) ==
+          rt::WakeReason::kStopping)
+        break;
+      continue;
+    }
+    OdomMsg o;
+    while (odom_ring_.try_pop(o)) {
+      odom_hist_[odom_head_] = o;
+      odom_head_ = (odom_head_ + 1) % odom_hist_.size();
+      odom_count_ = std::min(odom_count_ + 1, odom_hist_.size());
+    }
+    if (!scan_ring_.try_pop(*loc_scan_)) {
+      if (domain_->wait(rt::WaitSpec{domain_->now_ns() + 500 * rt::kNsPerMs, -1, -1, kEvScan}, &seen_scan) ==
+          rt::WakeReason::kStopping)
+        break;
+      continue;
+    }
+    if (odom_count_ == 0) continue;  // no odometry yet: nothing to pair the scan with
+    if (max_scans_ > 0 && scan_index >= max_scans_) continue;  // a replay ends where the run did
+    const core::LaserScan& scan = loc_scan_->scan;
+    const TimeNs mono0 = rt::monotonic_now_ns();
+    const std::uint64_t a0 = rt::thread_allocations();
+    const TimeNs t_last = scan.stamp_ns + static_cast<TimeNs>(scan.geometry.beam_period_s * 1e9 *
+                                                               static_cast<double>(scan.beam_count > 0 ? scan.beam_count - 1 : 0));
+    const Pose2 odom0 = odom_at(scan.stamp_ns), odom1 = odom_at(t_last);
+    if (first) {
+      loc_->reset(start_pose_);
+      first = false;
+    }
+    const core::LocalizationResult r = loc_->process(scan, odom0, odom1);
+    const Pose2 est = loc_->pose();
+    pose.stamp_ns = scan.stamp_ns;
+    pose.T_map_base = est;
+    pose.odom_at_stamp = odom0;
+    pose.quality = r.quality;
+    pose.arrival_mono_ns = loc_scan_->arrival_mono_ns;
+    pose.scan_index = scan_index;
+    const Pose2 T_bl = cfg_.localization.T_base_laser;
+    std::uint32_t n = 0;
+    for (std::uint32_t i = 0; i < scan.beam_count; ++i) {
+      if (!scan.valid(i)) continue;
+      const double a = scan.geometry.angle(i), rr = scan.range_m[i];
+      const Vec2 p = T_bl.transform(Vec2(rr * std::cos(a), rr * std::sin(a)));
+      pose.laser_base_xy[2 * n] = static_cast<float>(p.x());
+      pose.laser_base_xy[2 * n + 1] = static_cast<float>(p.y());
+      ++n;
+    }
+    pose.points = n;
+    (void)pose_ring_.try_push(pose);
+    domain_->post(kEvPose);
+    const TimeNs mono1 = rt::monotonic_now_ns();
+    TrajMsg tm;
+    tm.stamp_ns = scan.stamp_ns;
+    tm.scan_index = scan_index;
+    tm.est = est;
+    tm.odo = odom0;
+    tm.matched = r.matched;
+    tm.quality = r.quality;
+    tm.latency_us = static_cast<float>(static_cast<double>(mono1 - mono0) * 1e-3);
+    tm.features = static_cast<int>(loc_->map().size());
+    (void)traj_ring_.try_push(tm);
+    const std::size_t li = n_latency_.fetch_add(1);
+    if (li < latency_us_.size()) latency_us_[li] = tm.latency_us;
+    if (scan_index > 0) allocations_.fetch_add(rt::thread_allocations() - a0, std::memory_order_relaxed);
+    features_.store(tm.features);
+    scans_done_.fetch_add(1);
+    last_scan_ns_.store(domain_->now_ns());
+    // Hand the localizer and the scan to the planner until it says it is done.
+    plan_in_ = r;
+    plan_scan_index_ = scan_index;
+    plan_t_s_ = static_cast<double>(scan.stamp_ns - t0_ns_) * 1e-9;
+    ++scan_index;
+    plan_go_.fetch_add(1, std::memory_order_acq_rel);
+    domain_->post(kEvPlanGo);
+  }
+  domain_->leave();
+}
+
+// --- control -------------------------------------------------------------------------------------
+
+void Daemon::control_thread() {
+  domain_->enter(kSlotControl, "control");
+  core::Controller ctl(cfg_.control);
+  std::vector<Vec2> laser_base(core::kMaxBeams);
+  std::array<core::SonarReading, 16> sonars{};
+  std::uint32_t nl = 0;
+  PoseMsg p;
+  bool have_pose = false;
+  Pose2 est, odom_at_est;
+  TimeNs est_stamp = 0;
+  double quality = 0.0;
+  std::uint64_t seen_pose = 0;
+  TimeNs next_tick = domain_->now_ns();
+  PlannerMsg goal;
+  std::uint32_t goal_seen = 0;
+  bool goal_active = false;
+  double goal_started_s = 0.0, goal_budget_s = 0.0, blocked_s = 0.0;
+  TimeNs last_cycle = domain_->now_ns();
+  bool counting = false;
+  while (!shutting_down()) {
+    const rt::WakeReason why = domain_->wait(rt::WaitSpec{next_tick, -1, -1, kEvPose}, &seen_pose);
+    if (why == rt::WakeReason::kStopping) break;
+    const TimeNs now = domain_->now_ns();
+    const std::uint64_t a0 = rt::thread_allocations();
+    // One control step per localized pose (every one, not only the latest), then the tick's.
+    auto step = [&](TimeNs arrival_mono) {
+      RobotMsg robot;
+      const bool have_robot = robot_box_.read_latest(robot);
+      if (!have_pose || !have_robot) return;
+      planner_box_.read_latest(goal);
+      const double t_s = static_cast<double>(now - t0_ns_) * 1e-9;
+      if (goal.goal_id != goal_seen) {
+        goal_seen = goal.goal_id;
+        goal_active = goal.goal_kind != static_cast<std::uint8_t>(core::MotionGoal::Kind::kNone);
+        goal_started_s = t_s;
+        blocked_s = 0.0;
+        if (goal.goal_kind == static_cast<std::uint8_t>(core::MotionGoal::Kind::kSegment)) {
+          ctl.set_goal(core::SegmentGoal{Vec2(goal.from_x, goal.from_y), Vec2(goal.to_x, goal.to_y), false, 0.0});
+          goal_budget_s = 30.0 + 4.0 * std::hypot(goal.to_x - goal.from_x, goal.to_y - goal.from_y) / cfg_.control.v_max_mps;
+        } else if (goal.goal_kind == static_cast<std::uint8_t>(core::MotionGoal::Kind::kTurn)) {
+          ctl.turn_in_place(goal.heading_rad);
+          goal_budget_s = 30.0;
+        } else {
+          ctl.cancel();
+        }
+      }
+      if (goal.has_home) ctl.set_recovery_target(Vec2(goal.home_x, goal.home_y), goal.home_safe);
+      core::ControlInput in;
+      in.T_map_base = est * core::between(odom_at_est, robot.odom);
+      in.pose_stamp_ns = est_stamp;
+      in.quality = quality;
+      in.now_ns = now;
+      in.v_meas_mps = robot.v_mps;
+      in.w_meas_radps = robot.w_radps;
+      in.laser_base = std::span<const Vec2>(laser_base.data(), nl);
+      for (std::size_t k = 0; k < sonars.size(); ++k) {
+        // The P3DX's front and rear rings (ARCOS sonar numbering), 5 m when nothing echoed.
+        static constexpr std::array<std::array<double, 3>, 16> kMount = {{
+            {0.069, 0.136, 90}, {0.114, 0.119, 50}, {0.148, 0.078, 30}, {0.166, 0.027, 10},
+            {0.166, -0.027, -10}, {0.148, -0.078, -30}, {0.114, -0.119, -50}, {0.069, -0.136, -90},
+            {-0.157, -0.136, -90}, {-0.203, -0.119, -130}, {-0.237, -0.078, -150}, {-0.255, -0.027, -170},
+            {-0.255, 0.027, 170}, {-0.237, 0.078, 150}, {-0.203, 0.119, 130}, {-0.157, 0.136, 90}}};
+        sonars[k] = {kMount[k][0], kMount[k][1], kMount[k][2] * std::numbers::pi / 180.0, robot.sonar_range_m[k]};
+      }
+      in.sonars = sonars;
+      in.bumper = robot.front_bumpers != 0 || robot.rear_bumpers != 0;
+      in.stall = robot.stall;
+      const core::VelocityCommand cmd = ctl.step(in);
+      const double dt_s = static_cast<double>(now - last_cycle) * 1e-9;
+      last_cycle = now;
+      if (goal_active) {
+        blocked_s = cmd.reason == core::CommandReason::kSafetyStop ? blocked_s + dt_s : 0.0;
+        const bool gave_up = cmd.state == core::ControllerState::kGaveUp || blocked_s > kBlockedGiveUp_s ||
+                             t_s - goal_started_s > goal_budget_s;
+        if (cmd.state == core::ControllerState::kArrived || gave_up) {
+          const bool reached = cmd.state == core::ControllerState::kArrived;
+          if (!reached) ctl.cancel();
+          goal_active = false;
+          (void)result_ring_.try_push(GoalResultMsg{goal_seen, reached, in.T_map_base});
+          domain_->post(kEvGoalResult);
+        }
+      }
+      const bool hold = paused_.load() || held_by_robot_.load();
+      (void)cmd_ring_.try_push(CommandMsg{hold ? 0.0 : cmd.v_mps, hold ? 0.0 : cmd.w_radps, cmd.stamp_ns, arrival_mono});
+      domain_->post(kEvCommand);
+    };
+    bool stepped = false;
+    while (pose_ring_.try_pop(p)) {
+      have_pose = true;
+      est = p.T_map_base;
+      odom_at_est = p.odom_at_stamp;
+      est_stamp = p.stamp_ns;
+      quality = p.quality;
+      nl = p.points;
+      for (std::uint32_t i = 0; i < nl; ++i) laser_base[i] = Vec2(p.laser_base_xy[2 * i], p.laser_base_xy[2 * i + 1]);
+      step(p.arrival_mono_ns);
+      stepped = true;
+    }
+    if (now >= next_tick) {
+      if (!stepped) step(0);
+      while (next_tick <= now) next_tick += kControlPeriodNs;
+    }
+    if (counting) allocations_.fetch_add(rt::thread_allocations() - a0, std::memory_order_relaxed);
+    counting = have_pose;
+  }
+  domain_->leave();
+}
+
+// --- planner -------------------------------------------------------------------------------------
+
+void Daemon::planner_thread() {
+  domain_->enter(kSlotPlanner, "planner");
+  std::uint64_t seen = 0, optimizations_seen = 0;
+  std::uint32_t ctl_goal_id = 0x80000000u;
+  bool ctl_goal = false;
+  core::MotionGoal ctl_goal_value;
+  bool complete_seen = false, full_seen = false;
+  TimeNs last_snapshot = -10 * rt::kNsPerS;
+  bool low_battery_seen = false;
+  while (!shutting_down()) {
+    if (domain_->wait(rt::WaitSpec{domain_->now_ns() + kPlannerIdleNs, -1, -1, kEvPlanGo}, &seen) ==
+        rt::WakeReason::kStopping)
+      break;
+    const TimeNs now = domain_->now_ns();
+    const bool have_scan = plan_go_.load(std::memory_order_acquire) != plan_done_.load(std::memory_order_acquire);
+    CtlMsg c;
+    while (ctl_ring_.try_pop(c)) {
+      switch (c.kind) {
+        case CtlMsg::kStop: srt_->stop(); ctl_goal = false; break;
+        case CtlMsg::kResume: srt_->resume(); ctl_goal = false; break;
+        case CtlMsg::kHome: srt_->go_home(); ctl_goal = false; break;
+        case CtlMsg::kGoto: {
+          srt_->stop();
+          ctl_goal = true;
+          ctl_goal_value = core::MotionGoal{};
+          ctl_goal_value.kind = core::MotionGoal::Kind::kSegment;
+          ctl_goal_value.from = loc_scan_ ? Vec2(plan_in_.T_map_base.x_m, plan_in_.T_map_base.y_m) : Vec2(0, 0);
+          ctl_goal_value.to = Vec2(c.x_m, c.y_m);
+          ctl_goal_value.id = ++ctl_goal_id;
+          break;
+        }
+      }
+    }
+    GoalResultMsg gr;
+    while (result_ring_.try_pop(gr)) {
+      if (gr.goal_id >= 0x80000000u) {
+        event("goto %s", gr.reached ? "reached" : "given up");
+        ctl_goal = false;
+        continue;
+      }
+      srt_->on_goal_result(gr.reached, gr.T_map_base);
+    }
+    RobotMsg robot;
+    if (robot_box_.read_latest(robot) && robot.battery_v > 0.0 && robot.battery_v < kLowBatteryV && !low_battery_seen) {
+      low_battery_seen = true;
+      event("battery low (%.1f V): returning to the root", robot.battery_v);
+      srt_->go_home();
+    }
+    if (have_scan) {
+      // Between two scans: the localization thread waits until plan_done_ catches up.
+      const core::GraphStep gs = graph_->after_scan(*loc_, plan_in_);
+      if (graph_->optimizations() != optimizations_seen) {
+        optimizations_seen = graph_->optimizations();
+        srt_->relocate([&](std::uint64_t i) { return graph_->corrected_pose(static_cast<std::size_t>(i)); });
+        // Most optimizations move the map by millimetres; only the ones that matter are events.
+        if (gs.correction_m >= 0.02 || gs.correction_rad >= 0.01)
+          event("loop closed: the map moved by %.3f m %.4f rad (%d features)", gs.correction_m, gs.correction_rad,
+                gs.moved_features);
+      }
+      srt_->on_scan(loc_scan_->scan, loc_->pose(), cfg_.localization.T_base_laser, plan_scan_index_, plan_t_s_,
+                    loc_->map());
+      if (srt_->exploration_complete() && !complete_seen) {
+        complete_seen = true;
+        event("exploration finished: %d nodes", srt_->tree().size());
+      }
+      if (srt_->tree_full() && !full_seen) {
+        full_seen = true;
+        event("the tree is full (%d nodes): it stopped growing", srt_->tree().size());
+      }
+      if (now - last_snapshot >= 2 * rt::kNsPerS) {
+        // For the outputs: copied here (this thread may allocate; the scan path may not).
+        last_snapshot = now;
+        auto snap = std::make_unique<MapSnapshot>();
+        snap->splines = io::export_map(loc_->map());
+        for (int i = 1; i < srt_->tree().size(); ++i) {
+          const core::SrtNode& nd = srt_->tree().node(i);
+          snap->tree_edges.push_back({srt_->tree().node(nd.parent).T_map_node.translation(), nd.T_map_node.translation()});
+        }
+        delete snapshot_.exchange(snap.release());
+      }
+    }
+    const core::MotionGoal& g = ctl_goal ? ctl_goal_value : srt_->goal();
+    PlannerMsg m;
+    m.goal_id = g.id;
+    m.goal_kind = static_cast<std::uint8_t>(g.kind);
+    m.from_x = g.from.x();
+    m.from_y = g.from.y();
+    m.to_x = g.to.x();
+    m.to_y = g.to.y();
+    m.heading_rad = g.heading_rad;
+    m.target_node = g.target_node;
+    if (srt_->current_node() >= 0) {
+      const Vec2 home = srt_->tree().node(srt_->current_node()).T_map_node.translation();
+      m.has_home = true;
+      m.home_x = home.x();
+      m.home_y = home.y();
+      m.home_safe = srt_->segment_in_safe_region(loc_->pose().translation(), home);
+    }
+    m.state = static_cast<std::uint8_t>(srt_->state());
+    m.nodes = srt_->tree().size();
+    m.complete = srt_->exploration_complete();
+    m.finished = srt_->state() == core::ExplorerState::kFinished;
+    m.tree_full = srt_->tree_full();
+    planner_box_.write(m);
+    if (have_scan) {
+      plan_done_.store(plan_go_.load(std::memory_order_acquire), std::memory_order_release);
+      domain_->post(kEvPlanDone);
+    }
+  }
+  // Hand the localizer back for good (the localization thread may be waiting for it).
+  plan_done_.store(plan_go_.load(std::memory_order_acquire), std::memory_order_release);
+  domain_->post(kEvPlanDone);
+  domain_->leave();
+}
+
+// --- supervisor ----------------------------------------------------------------------------------
+
+void Daemon::supervisor_thread() {
+  domain_->enter(kSlotSupervisor, "supervisor");
+  if (notifier_.enabled()) {
+    notifier_.ready();
+    notifier_.status(opt_.mode == Mode::kLive ? "running on the robot" : "running");
+  }
+  const std::int64_t watchdog_us = notifier_.watchdog_period_us();
+  auto last_pet = std::chrono::steady_clock::now();
+  TimeNs next = domain_->now_ns();
+  const bool status_line = !opt_.quiet && opt_.mode != Mode::kLive && ::isatty(STDERR_FILENO);
+  std::uint64_t scans_seen = 0;
+  TimeNs scans_stalled_since = -1;
+  bool laser_silence_reported = false;
+  while (!shutting_down()) {
+    next += kSupervisorPeriodNs;
+    if (domain_->sleep_until(next) == rt::WakeReason::kStopping) break;
+    const TimeNs now = domain_->now_ns();
+    const double t_s = static_cast<double>(now - t0_ns_) * 1e-9;
+    if (g_signal != 0) {
+      begin_shutdown(g_signal == SIGINT ? "SIGINT" : "SIGTERM");
+      break;
+    }
+    if (opt_.duration_s > 0.0 && t_s >= opt_.duration_s) {
+      begin_shutdown("--duration reached");
+      break;
+    }
+    PlannerMsg pm;
+    RobotMsg rm;
+    const bool have_pm = planner_box_.read_latest(pm);
+    const bool have_rm = robot_box_.read_latest(rm);
+    if (opt_.mode != Mode::kLive && have_pm && pm.finished && have_rm && std::abs(rm.v_mps) < 1e-3 &&
+        std::abs(rm.w_radps) < 1e-3) {
+      begin_shutdown("exploration complete, back at the root");
+      break;
+    }
+    if (feeder_ && feeder_->finished() && scans_done_.load() == scans_seen) {
+      begin_shutdown("end of the recording");
+      break;
+    }
+    // Health: scans that stop coming while the laser should stream.
+    const std::uint64_t scans = scans_done_.load();
+    if (scans != scans_seen) {
+      scans_seen = scans;
+      scans_stalled_since = -1;
+      laser_silence_reported = false;
+    } else if (scans > 0) {
+      if (scans_stalled_since < 0) scans_stalled_since = now;
+      if (!laser_silence_reported && now - scans_stalled_since > 2 * rt::kNsPerS) {
+        laser_silence_reported = true;
+        event("no localized scan for 2 s (laser %s)", laser_streaming_.load() ? "streaming" : "not streaming");
+        if (notifier_.enabled()) notifier_.status("waiting for the laser");
+      }
+    }
+    StatusMsg st;
+    st.t_ns = now;
+    st.scans = scans;
+    st.features = features_.load();
+    st.nodes = have_pm ? pm.nodes : 0;
+    st.explorer_state = have_pm ? pm.state : 0;
+    st.paused = paused_.load() || held_by_robot_.load();
+    st.robot_connected = have_rm && rm.connected;
+    st.laser_streaming = laser_streaming_.load();
+    st.battery_v = have_rm ? rm.battery_v : 0.0;
+    status_box_.write(st);
+    const auto wall = std::chrono::steady_clock::now();
+    if (watchdog_us > 0 && wall - last_pet >= std::chrono::microseconds(watchdog_us / 2)) {
+      notifier_.watchdog();
+      last_pet = wall;
+    }
+    if (status_line && wall - last_status_ >= std::chrono::milliseconds(500)) {
+      last_status_ = wall;
+      std::fprintf(stderr, "\r%8.1f s  scans %6llu  features %4d  nodes %4d  %-11s %s%s   ", t_s,
+                   static_cast<unsigned long long>(scans), st.features, st.nodes,
+                   core::explorer_state_name(static_cast<core::ExplorerState>(st.explorer_state)),
+                   devices_ ? ("coverage " + std::to_string(static_cast<int>(devices_->coverage() * 100.0)) + " %").c_str() : "",
+                   st.paused ? "  (paused)" : "");
+      std::fflush(stderr);
+    }
+  }
+  if (status_line) std::fputc('\n', stderr);
+  if (notifier_.enabled()) notifier_.stopping();
+  domain_->leave();
+}
+
+// --- io ------------------------------------------------------------------------------------------
+
+void Daemon::drain_io(bool final_pass) {
+  (void)final_pass;
+  TrajMsg tm;
+  while (traj_ring_.try_pop(tm)) traj_.push_back(tm);
+  EventMsg em;
+  while (event_ring_.try_pop(em)) {
+    const double t_s = static_cast<double>(em.t_ns - t0_ns_) * 1e-9;
+    events_.event(t_s, em.text.data());
+    if (opt_.mode == Mode::kLive || opt_.quiet || !::isatty(STDERR_FILENO))
+      std::fprintf(stderr, "splamd: %.3f %s\n", t_s, em.text.data());
+  }
+  ByteChunk c;
+  for (auto* ring : {&arcos_rec_ring_, &scip_rec_ring_}) {
+    while (ring->try_pop(c)) {
+      if (!recording_) continue;
+      std::string err;
+      if (!recorder_.append(static_cast<record::Stream>(c.stream), c.t_ns - t0_ns_, {c.data.data(), c.len}, &err)) {
+        // Stop recording, keep running; what is written stays readable.
+        recording_ = false;
+        record_error_ = err;
+        events_.event(static_cast<double>(c.t_ns - t0_ns_) * 1e-9, "recording stopped: " + err);
+      }
+      ++recorded_chunks_;
+    }
+  }
+}
+
+std::string Daemon::status_text() const {
+  StatusMsg st;
+  status_box_.read_latest(st);
+  PlannerMsg pm;
+  const bool have_pm = planner_box_.read_latest(pm);
+  std::ostringstream o;
+  o << "ok\n";
+  o << "time_s: " << static_cast<double>(st.t_ns - t0_ns_) * 1e-9 << "\n";
+  o << "mode: " << (opt_.mode == Mode::kLive ? "live" : opt_.mode == Mode::kSim ? "sim" : "replay") << "\n";
+  o << "scans: " << st.scans << "\nfeatures: " << st.features << "\nnodes: " << st.nodes << "\n";
+  o << "explorer: " << (have_pm ? core::explorer_state_name(static_cast<core::ExplorerState>(pm.state)) : "starting") << "\n";
+  o << "paused: " << (paused_.load() ? "yes" : "no") << "\n";
+  o << "held_by_robot: " << (held_by_robot_.load() ? "yes" : "no") << "\n";
+  o << "robot: " << (st.robot_connected ? "connected" : "not connected") << "\n";
+  o << "laser: " << (st.laser_streaming ? "streaming" : "not streaming") << "\n";
+  o << "battery_v: " << st.battery_v << "\n";
+  o << "out: " << out_.string() << "\n";
+  return o.str();
+}
+
+void Daemon::handle_ctl(const CtlRequest& r, std::string& reply) {
+  CtlMsg m;
+  switch (r.kind) {
+    case CtlRequest::Kind::kStatus: reply = status_text(); return;
+    case CtlRequest::Kind::kPause:
+      paused_.store(true);
+      event("ctl: pause");
+      reply = "ok paused\n";
+      return;
+    case CtlRequest::Kind::kResume:
+      paused_.store(false);
+      if (held_by_robot_.exchange(false)) event("ctl: resume after the robot's own stop");
+      event("ctl: resume");
+      m.kind = CtlMsg::kResume;
+      break;
+    case CtlRequest::Kind::kStop: m.kind = CtlMsg::kStop; event("ctl: stop"); break;
+    case CtlRequest::Kind::kHome: m.kind = CtlMsg::kHome; event("ctl: home"); break;
+    case CtlRequest::Kind::kGoto:
+      m.kind = CtlMsg::kGoto;
+      m.x_m = r.x_m;
+      m.y_m = r.y_m;
+      m.th_rad = r.th_rad;
+      m.has_th = r.has_th;
+      event("ctl: goto %.2f,%.2f", r.x_m, r.y_m);
+      break;
+  }
+  reply = ctl_ring_.try_push(m) ? "ok\n" : "error: busy, try again\n";
+}
+
+void Daemon::io_thread() {
+  domain_->enter(kSlotIo, "io");
+  while (!(shutting_down() && arcos_done_.load() && scip_done_.load())) {
+    if (domain_->sleep_until(domain_->now_ns() + kIoPeriodNs) == rt::WakeReason::kStopping) break;
+    drain_io(false);
+    if (ctl_open_) ctl_.poll(0, [this](const CtlRequest& r) {
+      std::string reply;
+      handle_ctl(r, reply);
+      return reply;
+    });
+    MapSnapshot* s = snapshot_.exchange(nullptr);
+    if (s != nullptr) snap_.reset(s);
+    const auto wall = std::chrono::steady_clock::now();
+    if (wall - last_refresh_ >= std::chrono::seconds(5)) {
+      last_refresh_ = wall;
+      write_outputs(false);
+      if (recording_) {
+        std::string err;
+        if (!recorder_.flush(&err)) {
+          recording_ = false;
+          record_error_ = err;
+        }
+      }
+    }
+  }
+  domain_->leave();
+}
+
+void Daemon::write_outputs(bool final_pass) {
+  std::string err;
+  const bool sim = devices_ != nullptr;
+  // The odometry placed at the start pose (its own frame starts wherever the robot was switched on).
+  const Pose2 T_map_odom = traj_.empty() ? Pose2{} : start_pose_ * traj_.front().odo.inverse();
+  rows_.clear();
+  rows_.reserve(traj_.size());
+  io::SvgLayers layers;
+  std::vector<Pose2> est_path;
+  double se = 0.0, so = 0.0, max_pos = 0.0, max_head = 0.0;
+  std::vector<double> lat;
+  lat.reserve(traj_.size());
+  int matched_sum = 0;
+  for (std::size_t i = 0; i < traj_.size(); ++i) {
+    const TrajMsg& t = traj_[i];
+    io::TrajectoryRow row;
+    row.t_s = static_cast<double>(t.stamp_ns - t0_ns_) * 1e-9;
+    row.est = final_pass && cfg_.graph.enabled && i < graph_->scan_count() ? graph_->corrected_pose(i) : t.est;
+    row.odo = T_map_odom * t.odo;
+    row.matched = t.matched;
+    matched_sum += t.matched;
+    row.quality = t.quality;
+    if (sim) {
+      row.has_truth = true;
+      row.truth = devices_->true_pose_at(t.stamp_ns);
+      const double e = (row.est.translation() - row.truth.translation()).norm();
+      const double eo = (row.odo.translation() - row.truth.translation()).norm();
+      se += e * e;
+      so += eo * eo;
+      max_pos = std::max(max_pos, e);
+      max_head = std::max(max_head, std::abs(wrap_pi(row.est.th_rad - row.truth.th_rad)));
+      layers.true_path.push_back(row.truth.translation());
+    }
+    layers.estimated_path.push_back(row.est.translation());
+    layers.odometry_path.push_back(row.odo.translation());
+    est_path.push_back(row.est);
+    lat.push_back(t.latency_us);
+    rows_.push_back(row);
+  }
+  std::vector<io::MapSpline> splines;
+  if (final_pass) {
+    splines = io::export_map(loc_->map());
+    layers.srt_edges.clear();
+    for (int i = 1; i < srt_->tree().size(); ++i) {
+      const core::SrtNode& nd = srt_->tree().node(i);
+      layers.srt_edges.push_back({srt_->tree().node(nd.parent).T_map_node.translation(), nd.T_map_node.translation()});
+    }
+  } else if (snap_) {
+    splines = snap_->splines;
+    layers.srt_edges = snap_->tree_edges;
+  }
+  if (world_)
+    for (const auto& e : world_->elements()) layers.world_walls.push_back(e.outline);
+  layers.title = std::string("splamd ") + (opt_.mode == Mode::kSim ? "--sim" : opt_.mode == Mode::kReplay ? "--replay" : "") +
+                 (world_ ? " " + world_->name() : "");
+  bool ok = atomic_write(out_ / "trajectory.csv", [&](const fs::path& p, std::string& e) { return io::write_trajectory_csv(p, rows_, e); }, err) &&
+            atomic_write(out_ / "map.json", [&](const fs::path& p, std::string& e) { return io::write_map_json(p, splines, e); }, err) &&
+            atomic_write(out_ / "map.svg", [&](const fs::path& p, std::string& e) { return io::write_map_svg(p, splines, layers, e); }, err);
+  if (ok && final_pass) ok = io::write_occupancy_map(out_ / "map", splines, est_path, {}, err);
+
+  io::RunSummary sm;
+  sm.mode = opt_.mode == Mode::kLive ? "live" : opt_.mode == Mode::kSim ? "sim" : "replay";
+  sm.input = opt_.mode == Mode::kSim ? opt_.world : opt_.mode == Mode::kReplay ? opt_.replay_file
+                                                   : cfg_.serial.arcos.path + " " + cfg_.serial.scip.path;
+  sm.scans = traj_.size();
+  sm.duration_s = traj_.empty() ? 0.0 : rows_.back().t_s - rows_.front().t_s;
+  sm.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0_).count();
+  sm.features = traj_.empty() ? 0 : traj_.back().features;
+  PlannerMsg pm;
+  const bool have_pm = planner_box_.read_latest(pm);
+  sm.srt_nodes = have_pm ? pm.nodes : 0;
+  sm.latency_us = io::percentiles(lat);
+  sm.allocations_after_init = allocations_.load();
+  std::vector<double> e2e;
+  const std::size_t ne = std::min(n_e2e_.load(), latency_e2e_us_.size());
+  e2e.assign(latency_e2e_us_.begin(), latency_e2e_us_.begin() + static_cast<std::ptrdiff_t>(ne));
+  const io::Percentiles pe = io::percentiles(e2e);
+  sm.extra["latency_e2e_us"] = {{"p50", pe.p50}, {"p99", pe.p99}, {"max", pe.max}};
+  double distance = 0.0;
+  for (std::size_t i = 1; i < rows_.size(); ++i) distance += (rows_[i].est.translation() - rows_[i - 1].est.translation()).norm();
+  sm.distance_m = sim ? devices_->distance_m() : distance;
+  const double n = std::max<double>(1.0, static_cast<double>(rows_.size()));
+  if (sim) {
+    sm.extra["coverage"] = devices_->coverage();
+    sm.extra["ate_rmse_m"] = std::sqrt(se / n);
+    sm.extra["odom_ate_rmse_m"] = std::sqrt(so / n);
+    sm.extra["max_pos_err_m"] = max_pos;
+    sm.extra["max_heading_err_deg"] = max_head * 180.0 / std::numbers::pi;
+    sm.extra["collisions"] = devices_->collisions();
+    sm.extra["time_to_95_s"] = devices_->time_to_95_s();
+    sm.extra["path_to_95_m"] = devices_->path_to_95_m();
+    sm.extra["seed"] = opt_.seed;
+  }
+  sm.extra["exploration_complete"] = have_pm && pm.complete;
+  sm.extra["kidnaps"] = 0;
+  sm.extra["relocalized"] = 0;
+  sm.extra["relocalization_s"] = nlohmann::json::array();
+  sm.extra["kidnaps_detected"] = 0;
+  sm.extra["kidnap_detection_s"] = nlohmann::json::array();
+  sm.extra["false_kidnap_detections"] = 0;
+  sm.extra["loop_closures"] = final_pass ? graph_->loop_edges() : 0;
+  sm.extra["false_loop_closures"] = 0;
+  sm.extra["stale_commands"] = stale_commands_.load();
+  sm.extra["dropped_scans"] = dropped_scans_.load() + scan_ring_.dropped();
+  sm.extra["matched_mean"] = static_cast<double>(matched_sum) / n;
+  sm.extra["speed"] = opt_.speed;
+  sm.extra["config"] = opt_.config_file.string();
+  sm.extra["ended_by"] = shutdown_reason_;
+  if (!opt_.record_file.empty()) {
+    sm.extra["recording"] = opt_.record_file;
+    sm.extra["recording_error"] = record_error_;
+    sm.extra["recording_dropped_chunks"] = arcos_rec_ring_.dropped() + scip_rec_ring_.dropped();
+  }
+  if (ok) ok = atomic_write(out_ / "summary.json", [&](const fs::path& p, std::string& e) { return io::write_summary_json(p, sm, e); }, err);
+  if (!ok) {
+    // Reported once a run; the run goes on and the last complete files stay.
+    if (write_failures_++ == 0) events_.event(sm.duration_s, "cannot write the outputs: " + err);
+  }
+}
+
+// --- set-up and the run --------------------------------------------------------------------------
+
+fs::path default_out_dir() {
+  const char* state = std::getenv("STATE_DIRECTORY");
+  fs::path base = state != nullptr && *state != '\0' ? fs::path(state) : ::geteuid() == 0 ? fs::path("/var/lib/splamd")
+                                                                                     : fs::path(std::getenv("HOME") ? std::getenv("HOME") : "/tmp") / ".local/state/splamd";
+  char stamp[32];
+  const std::time_t now = std::time(nullptr);
+  std::strftime(stamp, sizeof stamp, "%Y%m%d-%H%M%S", std::gmtime(&now));
+  return base / "runs" / stamp;
+}
+
+int Daemon::prepare() {
+  wall0_ = std::chrono::steady_clock::now();
+  out_ = opt_.out_dir.empty() ? default_out_dir() : opt_.out_dir;
+  std::error_code ec;
+  fs::create_directories(out_, ec);
+  std::string err;
+  if (ec || !events_.open(out_ / "events.log", err)) {
+    std::fprintf(stderr, "splamd: cannot use the output folder %s: %s\n", out_.string().c_str(),
+                 ec ? ec.message().c_str() : err.c_str());
+    return kExitConfig;
+  }
+  if (opt_.mode == Mode::kLive) {
+    domain_ = std::make_unique<rt::RealTimeDomain>();
+  } else {
+    auto d = std::make_unique<rt::SimTimeDomain>(0, opt_.speed);
+    sim_domain_ = d.get();
+    domain_ = std::move(d);
+  }
+  t0_ns_ = domain_->now_ns();
+  if (opt_.mode == Mode::kSim) {
+    fs::path wp = fs::exists(opt_.world) ? fs::path(opt_.world) : config_path("worlds/" + opt_.world + ".json");
+    try {
+      world_.emplace(hil::World::load_file(wp));
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "splamd: %s\n", e.what());
+      return kExitData;
+    }
+    opt_.world = wp.string();
+    start_pose_ = world_->start();
+    hil::sim::SimDevicesConfig dc;
+    dc.link_dir = (out_ / "devices").string();
+    dc.seed = opt_.seed;
+    dc.odometry = cfg_.sim.odometry;
+    dc.baud = cfg_.serial.arcos.baud;
+    dc.urg_timer_start_ms = opt_.urg_timer_start_ms;
+    devices_ = std::make_unique<hil::sim::SimDevices>(*world_, dc, *domain_);
+    if (!devices_->open(&err)) {
+      std::fprintf(stderr, "splamd: the simulated robot: %s\n", err.c_str());
+      return kExitInternal;
+    }
+    cfg_.serial.arcos.path = devices_->arcos_link();
+    cfg_.serial.scip.path = devices_->scip_link();
+  } else if (opt_.mode == Mode::kReplay) {
+    feeder_ = std::make_unique<ReplayFeeder>(*domain_, (out_ / "devices").string());
+    if (!feeder_->load(opt_.replay_file, &err)) {
+      std::fprintf(stderr, "splamd: %s\n", err.c_str());
+      return kExitData;
+    }
+    if (!feeder_->warning().empty()) std::fprintf(stderr, "splamd: warning: %s\n", feeder_->warning().c_str());
+    start_pose_ = feeder_->start_pose();
+    max_scans_ = feeder_->recorded_scans();
+    opt_.seed = static_cast<std::uint32_t>(feeder_->seed());
+    if (!feeder_->open(&err)) {
+      std::fprintf(stderr, "splamd: replay: %s\n", err.c_str());
+      return kExitInternal;
+    }
+    cfg_.serial.arcos.path = feeder_->arcos_link();
+    cfg_.serial.scip.path = feeder_->scip_link();
+  }
+  loc_ = std::make_unique<core::Localizer>(cfg_.features, cfg_.localization, cfg_.map);
+  graph_ = std::make_unique<core::GraphMapper>(cfg_.graph);
+  srt_ = std::make_unique<core::SrtExplorer>(planner_params(cfg_));
+  srt_->reset(opt_.seed);
+  loc_scan_ = std::make_unique<ScanMsg>();
+  latency_us_.assign(kLatencyCapacity, 0.0f);
+  latency_e2e_us_.assign(kLatencyCapacity, 0.0f);
+  traj_.reserve(1 << 16);
+  arcos_tap_owned_ = std::make_unique<RecordTap>(arcos_rec_ring_, *domain_, record::Stream::kArcosRx, record::Stream::kArcosTx);
+  scip_tap_owned_ = std::make_unique<RecordTap>(scip_rec_ring_, *domain_, record::Stream::kScipRx, record::Stream::kScipTx);
+  arcos_tap_ = arcos_tap_owned_.get();
+  scip_tap_ = scip_tap_owned_.get();
+  if (!opt_.record_file.empty()) {
+    record::Header h;
+    h.seed = opt_.seed;
+    h.start_ns = t0_ns_;
+    h.mode = opt_.mode == Mode::kLive ? "live" : opt_.mode == Mode::kSim ? "sim" : "replay";
+    h.config_toml = config_text_;
+    nlohmann::json meta;
+    meta["start_pose"] = {start_pose_.x_m, start_pose_.y_m, start_pose_.th_rad};
+    meta["world"] = opt_.world;
+    meta["arcos"] = cfg_.serial.arcos.path;
+    meta["scip"] = cfg_.serial.scip.path;
+    meta["version"] = SPLAMD_VERSION;
+    h.metadata_json = meta.dump();
+    if (!recorder_.open(opt_.record_file, h, &err)) {
+      std::fprintf(stderr, "splamd: --record: %s\n", err.c_str());
+      return kExitConfig;
+    }
+    recording_ = true;
+    arcos_tap_->enabled = scip_tap_->enabled = true;
+  }
+  // The control socket: in the run's folder for simulated runs (parallel runs never collide).
+  const std::string sock = !opt_.ctl_socket.empty() ? opt_.ctl_socket
+                           : opt_.mode == Mode::kLive ? default_ctl_socket_path("")
+                                                      : (out_ / "ctl.sock").string();
+  if (sock.size() < 100 && ctl_.open(sock, &err)) {
+    ctl_open_ = true;
+  } else {
+    events_.event(0.0, "no control socket: " + (sock.size() >= 100 ? sock + ": path too long" : err));
+  }
+  events_.event(0.0, std::string("splamd ") + SPLAMD_VERSION + " started: " + (opt_.mode == Mode::kLive ? "live" : opt_.mode == Mode::kSim ? "sim " + opt_.world : "replay " + opt_.replay_file) +
+                         ", config " + opt_.config_file.string() + ", seed " + std::to_string(opt_.seed));
+  return kExitOk;
+}
+
+int Daemon::run() {
+  const int rc = prepare();
+  if (rc != kExitOk) return rc;
+  std::signal(SIGTERM, on_signal);
+  std::signal(SIGINT, on_signal);
+  std::thread devices, arcos, scip, loc, control, planner, supervisor, io;
+  // Every thread is announced before any starts: simulated time moves only once all are in.
+  if (devices_ || feeder_) domain_->expect(kSlotDevices);
+  for (int slot = kSlotArcos; slot <= kSlotIo; ++slot) domain_->expect(slot);
+  if (devices_) {
+    devices = std::thread([this] { devices_->run(kSlotDevices); });
+  } else if (feeder_) {
+    devices = std::thread([this] { feeder_->run(kSlotDevices); });
+  }
+  start_thread(arcos, kSlotArcos, &Daemon::arcos_thread);
+  start_thread(scip, kSlotScip, &Daemon::scip_thread);
+  start_thread(loc, kSlotLocalization, &Daemon::localization_thread);
+  start_thread(control, kSlotControl, &Daemon::control_thread);
+  start_thread(planner, kSlotPlanner, &Daemon::planner_thread);
+  start_thread(supervisor, kSlotSupervisor, &Daemon::supervisor_thread);
+  start_thread(io, kSlotIo, &Daemon::io_thread);
+  for (std::thread* t : {&arcos, &scip, &loc, &control, &planner, &supervisor, &io}) t->join();
+  const TimeNs end_ns = domain_->now_ns();
+  if (devices_) {
+    // Let the simulated robot come to rest on what the daemon sent it last.
+    devices_->stop_after(end_ns + 3 * rt::kNsPerS);
+    devices.join();
+  } else if (feeder_) {
+    feeder_->stop();
+    devices.join();
+  }
+  drain_io(true);
+  if (sim_domain_ != nullptr && sim_domain_->deadlocked()) {
+    events_.event(static_cast<double>(end_ns - t0_ns_) * 1e-9, "internal error: every thread waits on nothing: " + sim_domain_->deadlock_report());
+    exit_code_ = kExitInternal;
+  }
+  write_outputs(true);
+  if (devices_) {
+    const auto log = devices_->command_log();
+    const auto tel = devices_->telemetry();
+    nlohmann::json j;
+    j["last_host_bytes_s"] = static_cast<double>(log.last_bytes_ns - t0_ns_) * 1e-9;
+    j["last_motion_s"] = log.last_motion_ns < 0 ? -1.0 : static_cast<double>(log.last_motion_ns - t0_ns_) * 1e-9;
+    j["stopped_at_s"] = log.stopped_at_ns < 0 ? -1.0 : static_cast<double>(log.stopped_at_ns - t0_ns_) * 1e-9;
+    j["motors_off_s"] = log.motors_off_ns < 0 ? -1.0 : static_cast<double>(log.motors_off_ns - t0_ns_) * 1e-9;
+    j["shutdown_s"] = static_cast<double>(end_ns - t0_ns_) * 1e-9;
+    j["motors_enabled_at_end"] = tel.motors_enabled;
+    j["v_mmps_at_end"] = tel.v_mmps;
+    j["w_dps_at_end"] = tel.w_dps;
+    std::ofstream(out_ / "sim_robot.json") << j.dump(2) << "\n";
+  }
+  if (recording_) {
+    // The scans this run localized: its replay stops at the same one.
+    const std::string note = "scans=" + std::to_string(scans_done_.load());
+    std::string err;
+    if (!recorder_.append(record::kNote, end_ns - t0_ns_, {reinterpret_cast<const std::uint8_t*>(note.data()), note.size()}, &err) ||
+        !recorder_.finish(&err))
+      events_.event(0.0, "recording: " + err);
+  }
+  events_.event(static_cast<double>(end_ns - t0_ns_) * 1e-9, std::string("stopped: ") + shutdown_reason_);
+  events_.close();
+  if (ctl_open_) ctl_.close();
+  return exit_code_;
+}
+
+}  // namespace
+
+int run_daemon(const DaemonOptions& options) {
+  DaemonOptions o = options;
+  if (o.config_file.empty()) {
+    if (o.mode == Mode::kSim) {
+      o.config_file = config_path("sim.toml");
+    } else if (o.mode == Mode::kLive) {
+      // Installed: <prefix>/etc/splamd (/etc/splamd for /usr); in the tree: config/splamd.toml.
+      const fs::path prefix = executable_dir().parent_path();
+      const fs::path installed = prefix == "/usr" ? fs::path("/etc/splamd/splamd.toml") : prefix / "etc/splamd/splamd.toml";
+      o.config_file = fs::exists(installed) ? installed : config_path("splamd.toml");
+    }
+  }
+  std::string text;
+  SplamConfig cfg;
+  try {
+    if (o.mode == Mode::kReplay) {
+      // The recording's own config, so the replay runs as the run did.
+      std::string err;
+      if (!ReplayFeeder::read_config(o.replay_file, text, &err)) {
+        std::fprintf(stderr, "splamd: %s\n", err.c_str());
+        return kExitData;
+      }
+      cfg = load_config_string(text, o.replay_file + " (its config)");
+      o.config_file = o.replay_file;
+    } else {
+      std::ifstream in(o.config_file);
+      std::stringstream ss;
+      ss << in.rdbuf();
+      text = ss.str();
+      cfg = load_config(o.config_file);
+    }
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "splamd: %s\n", e.what());
+    return kExitConfig;
+  }
+  if (o.world.empty()) o.world = "corridors";
+  Daemon d(o, std::move(cfg), std::move(text));
+  return d.run();
+}
+
+}  // namespace splam::host::daemon

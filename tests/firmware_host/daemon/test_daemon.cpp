@@ -1,0 +1,259 @@
+// splamd as users run it: the unchanged daemon against the emulated P3DX and URG-04LX on ptys
+// (--sim), its determinism at any speed, record and replay, SIGTERM while moving, the control
+// socket, and the exit codes of bad input. Runs the built executable in a child process.
+#include <catch2/catch.hpp>
+
+#include <signal.h>
+#include <fcntl.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "tests/support/shared_data.hpp"
+
+namespace fs = std::filesystem;
+
+namespace {
+
+fs::path splamd() { return splam::test::binary_dir() / "bin" / "splamd"; }
+
+fs::path fresh_dir(const std::string& name) {
+  const fs::path d = fs::temp_directory_path() / ("splamd-test-" + name + "-" + std::to_string(::getpid()));
+  fs::remove_all(d);
+  fs::create_directories(d);
+  return d;
+}
+
+/// Starts splamd with args, output into log; returns the pid.
+pid_t spawn(const std::vector<std::string>& args, const fs::path& log) {
+  const pid_t pid = ::fork();
+  if (pid == 0) {
+    const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    ::dup2(fd, 1);
+    ::dup2(fd, 2);
+    std::vector<char*> argv;
+    const std::string exe = splamd().string();
+    argv.push_back(const_cast<char*>(exe.c_str()));
+    for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+    argv.push_back(nullptr);
+    ::execv(exe.c_str(), argv.data());
+    ::_exit(127);
+  }
+  return pid;
+}
+
+int wait_exit(pid_t pid) {
+  int st = 0;
+  ::waitpid(pid, &st, 0);
+  return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+}
+
+int run(const std::vector<std::string>& args, const fs::path& log) { return wait_exit(spawn(args, log)); }
+
+std::string slurp(const fs::path& p) {
+  std::ifstream in(p);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+nlohmann::json summary(const fs::path& out) { return nlohmann::json::parse(slurp(out / "summary.json")); }
+
+/// trajectory.csv's estimate columns (t, est_x, est_y, est_th), as text.
+std::string estimate_columns(const fs::path& out) {
+  std::istringstream in(slurp(out / "trajectory.csv"));
+  std::string line, cols;
+  while (std::getline(in, line)) {
+    std::istringstream ls(line);
+    std::string f;
+    for (int i = 0; i < 4 && std::getline(ls, f, ','); ++i) cols += f + ",";
+    cols += "\n";
+  }
+  return cols;
+}
+
+}  // namespace
+
+TEST_CASE("splamd --sim: the run's outputs carry every key of the contract") {
+  const fs::path d = fresh_dir("keys");
+  REQUIRE(run({"--sim", "--duration", "15", "--quiet", "--out", (d / "out").string()}, d / "log") == 0);
+  const nlohmann::json s = summary(d / "out");
+  for (const char* k : {"mode", "input", "scans", "distance_m", "duration_s", "wall_s", "features", "srt_nodes",
+                        "latency_us", "allocations_after_init", "coverage", "ate_rmse_m", "odom_ate_rmse_m",
+                        "max_pos_err_m", "max_heading_err_deg", "collisions", "exploration_complete", "kidnaps",
+                        "relocalized", "relocalization_s", "kidnaps_detected", "kidnap_detection_s",
+                        "false_kidnap_detections", "loop_closures", "false_loop_closures", "time_to_95_s",
+                        "path_to_95_m", "latency_e2e_us"})
+    CHECK(s.contains(k));
+  CHECK(s["mode"] == "sim");
+  CHECK(s["scans"].get<int>() > 100);  // 10 scans/s through the real drivers
+  CHECK(s["allocations_after_init"].get<int>() == 0);
+  CHECK(s["collisions"].get<int>() == 0);
+  CHECK(s["ate_rmse_m"].get<double>() < 0.05);
+  for (const char* f : {"trajectory.csv", "map.json", "map.svg", "map.pgm", "map.yaml", "events.log"})
+    CHECK(fs::file_size(d / "out" / f) > 0);
+  CHECK(slurp(d / "out" / "trajectory.csv").rfind("t,est_x,est_y,est_th,odo_x,odo_y,odo_th,true_x,true_y,true_th,matched,quality", 0) == 0);
+  const std::string events = slurp(d / "out" / "events.log");
+  CHECK(events.find("p3dx: connected") != std::string::npos);
+  CHECK(events.find("urg: streaming") != std::string::npos);
+  fs::remove_all(d);
+}
+
+TEST_CASE("splamd --sim: the same seed gives the same trajectory.csv twice and at another speed") {
+  const fs::path d = fresh_dir("determinism");
+  const std::vector<std::string> base = {"--sim", "--seed", "3", "--duration", "12", "--quiet"};
+  auto with = [&](std::vector<std::string> extra, const std::string& out) {
+    std::vector<std::string> a = base;
+    a.insert(a.end(), extra.begin(), extra.end());
+    a.push_back("--out");
+    a.push_back((d / out).string());
+    return run(a, d / (out + ".log"));
+  };
+  REQUIRE(with({}, "a") == 0);
+  REQUIRE(with({}, "b") == 0);
+  REQUIRE(with({"--speed", "4"}, "c") == 0);  // 12 s simulated in 3 s of wall time
+  const std::string a = slurp(d / "a" / "trajectory.csv");
+  REQUIRE(a.size() > 1000);
+  CHECK(slurp(d / "b" / "trajectory.csv") == a);
+  CHECK(slurp(d / "c" / "trajectory.csv") == a);
+  CHECK(summary(d / "c")["wall_s"].get<double>() >= 2.5);
+  fs::remove_all(d);
+}
+
+TEST_CASE("splamd --record then --replay: the replayed estimate is bit-identical") {
+  const fs::path d = fresh_dir("replay");
+  const fs::path rec = d / "run.splamrec";
+  REQUIRE(run({"--sim", "--duration", "12", "--quiet", "--record", rec.string(), "--out", (d / "live").string()},
+              d / "live.log") == 0);
+  REQUIRE(fs::file_size(rec) > 10000);
+  REQUIRE(run({"--replay", rec.string(), "--quiet", "--out", (d / "replay").string()}, d / "replay.log") == 0);
+  const std::string live = estimate_columns(d / "live"), replay = estimate_columns(d / "replay");
+  REQUIRE(std::count(live.begin(), live.end(), '\n') > 100);
+  CHECK(replay == live);
+  CHECK(summary(d / "replay")["mode"] == "replay");
+
+  SECTION("cut short (a crash): replays to its last whole record with a warning, exit 0") {
+    const fs::path cut = d / "cut.splamrec";
+    fs::copy_file(rec, cut);
+    fs::resize_file(cut, fs::file_size(rec) * 2 / 3 + 7);
+    CHECK(run({"--replay", cut.string(), "--quiet", "--out", (d / "cut").string()}, d / "cut.log") == 0);
+    const std::string log = slurp(d / "cut.log");
+    CHECK(log.find("warning") != std::string::npos);
+    CHECK(log.find("byte") != std::string::npos);
+    const std::string part = estimate_columns(d / "cut");
+    CHECK(std::count(part.begin(), part.end(), '\n') > 20);
+    CHECK(live.rfind(part.substr(0, part.size() / 2), 0) == 0);  // the same estimates, as far as they go
+  }
+  SECTION("corrupted in the middle: refused with the data exit code, naming the record") {
+    const fs::path bad = d / "bad.splamrec";
+    fs::copy_file(rec, bad);
+    {
+      std::fstream f(bad, std::ios::in | std::ios::out | std::ios::binary);
+      f.seekp(static_cast<std::streamoff>(fs::file_size(bad) / 2));
+      const char x = 0x5A;
+      f.write(&x, 1);
+      f.seekp(static_cast<std::streamoff>(fs::file_size(bad) / 2 + 1));
+      f.write(&x, 1);
+    }
+    CHECK(run({"--replay", bad.string(), "--quiet", "--out", (d / "bad").string()}, d / "bad.log") == 65);
+    CHECK(slurp(d / "bad.log").find("record") != std::string::npos);
+  }
+  fs::remove_all(d);
+}
+
+TEST_CASE("splamd --sim: SIGTERM while moving stops the robot, disables its motors and exits 0") {
+  const fs::path d = fresh_dir("sigterm");
+  // Paced at 4x real time so the signal lands while the robot drives.
+  const pid_t pid = spawn({"--sim", "--speed", "4", "--quiet", "--out", (d / "out").string()}, d / "log");
+  std::this_thread::sleep_for(std::chrono::seconds(6));
+  const auto t0 = std::chrono::steady_clock::now();
+  ::kill(pid, SIGTERM);
+  const int rc = wait_exit(pid);
+  const double exit_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  CHECK(rc == 0);
+  CHECK(exit_s < 5.0);
+  const nlohmann::json r = nlohmann::json::parse(slurp(d / "out" / "sim_robot.json"));
+  INFO(r.dump());
+  CHECK(r["last_motion_s"].get<double>() > 5.0);  // it was driving
+  CHECK_FALSE(r["motors_enabled_at_end"].get<bool>());
+  CHECK(r["v_mmps_at_end"].get<double>() == Approx(0.0).margin(1.0));
+  // At rest within the braking time (0.5 m/s at 0.3 m/s^2: 1.7 s) plus 0.2 s, on the simulated clock.
+  CHECK(r["stopped_at_s"].get<double>() >= 0.0);
+  CHECK(r["stopped_at_s"].get<double>() - r["shutdown_s"].get<double>() <= 1.9);
+  CHECK(r["motors_off_s"].get<double>() >= 0.0);
+  CHECK(slurp(d / "out" / "events.log").find("shutting down: SIGTERM") != std::string::npos);
+  fs::remove_all(d);
+}
+
+TEST_CASE("splamd ctl: pause stops the robot, resume goes on") {
+  const fs::path d = fresh_dir("ctl");
+  const fs::path out = d / "out";
+  const pid_t pid = spawn({"--sim", "--speed", "4", "--duration", "80", "--quiet", "--out", out.string()}, d / "log");
+  const std::string sock = (out / "ctl.sock").string();
+  for (int i = 0; i < 100 && !fs::exists(sock); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  std::this_thread::sleep_for(std::chrono::seconds(4));
+  REQUIRE(run({"ctl", "--socket", sock, "pause"}, d / "pause.log") == 0);
+  std::this_thread::sleep_for(std::chrono::seconds(3));
+  REQUIRE(run({"ctl", "--socket", sock, "status"}, d / "status.log") == 0);
+  CHECK(slurp(d / "status.log").find("paused: yes") != std::string::npos);
+  REQUIRE(run({"ctl", "--socket", sock, "resume"}, d / "resume.log") == 0);
+  REQUIRE(wait_exit(pid) == 0);
+  // The odometry holds still for most of the 12 simulated seconds of the pause, then moves again.
+  std::istringstream in(slurp(out / "trajectory.csv"));
+  std::string line;
+  std::getline(in, line);
+  std::vector<std::pair<double, std::pair<double, double>>> odo;
+  while (std::getline(in, line)) {
+    std::vector<std::string> f;
+    std::istringstream ls(line);
+    std::string x;
+    while (std::getline(ls, x, ',')) f.push_back(x);
+    odo.push_back({std::stod(f[0]), {std::stod(f[4]), std::stod(f[5])}});
+  }
+  const std::string events = slurp(out / "events.log");
+  const auto pause_at = std::stod(events.substr(events.rfind('\n', events.find("ctl: pause")) + 1));
+  const auto resume_at = std::stod(events.substr(events.rfind('\n', events.find("ctl: resume")) + 1));
+  CHECK(resume_at - pause_at > 6.0);
+  double moved_during = 0.0, moved_after = 0.0;
+  for (std::size_t i = 1; i < odo.size(); ++i) {
+    const double step = std::hypot(odo[i].second.first - odo[i - 1].second.first, odo[i].second.second - odo[i - 1].second.second);
+    if (odo[i].first > pause_at + 2.0 && odo[i].first < resume_at) moved_during += step;
+    if (odo[i].first > resume_at) moved_after += step;
+  }
+  CHECK(moved_during < 0.01);
+  CHECK(moved_after > 0.2);
+  fs::remove_all(d);
+}
+
+TEST_CASE("splamd: bad input gets the exit code of the README's table and a message naming it") {
+  const fs::path d = fresh_dir("bad");
+  CHECK(run({"--frobnicate"}, d / "usage.log") == 64);
+  CHECK(slurp(d / "usage.log").find("--frobnicate") != std::string::npos);
+  CHECK(run({"--sim"}, d / "noout.log") == 64);
+  {
+    std::ofstream(d / "bad.toml") << "[planner]\nperception_radius_m = \"far\"\n";
+  }
+  CHECK(run({"--check-config", (d / "bad.toml").string()}, d / "config.log") == 78);
+  CHECK(slurp(d / "config.log").find("perception_radius_m") != std::string::npos);
+  CHECK(run({"--sim", "--config", (d / "bad.toml").string(), "--out", (d / "o1").string()}, d / "config2.log") == 78);
+  CHECK(run({"--sim", "--world", "no-such-world", "--out", (d / "o2").string()}, d / "world.log") == 65);
+  CHECK(slurp(d / "world.log").find("no-such-world") != std::string::npos);
+  {
+    std::ofstream(d / "junk.splamrec") << "this is not a recording";
+  }
+  CHECK(run({"--replay", (d / "junk.splamrec").string(), "--out", (d / "o3").string()}, d / "junk.log") == 65);
+  CHECK(run({"--version"}, d / "version.log") == 0);
+  CHECK(slurp(d / "version.log").rfind("splamd ", 0) == 0);
+  fs::remove_all(d);
+}
