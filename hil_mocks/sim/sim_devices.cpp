@@ -22,7 +22,11 @@ void apply_odometry_error(const OdometryErrorParams& e, p3dx::P3dxParams& p) {
   p.left_wheel_error = common + half_diff;
   p.right_wheel_error = common - half_diff;
   p.wheelbase_error = e.rot_scale_error;
-  p.noise_m_per_sqrt_m = e.trans_noise_m_per_sqrt_m;
+  // Random wheel travel: heading noise sqrt(2) n / wheelbase per sqrt(metre), matched to the
+  // heading's random walk of [sim.odometry] (the translation's then comes out at n / sqrt(2), below
+  // the harness's: one wheel noise cannot match both, and the heading is what drifts a map). Taking
+  // trans_noise_m_per_sqrt_m per wheel gave 2.3 deg per sqrt(m), 4.6 times the config's 0.5.
+  p.noise_m_per_sqrt_m = e.rot_noise_rad_per_sqrt_m * p.wheelbase_m / std::sqrt(2.0);
   p.noise_rad_per_sqrt_rad = e.rot_noise_rad_per_sqrt_rad;
 }
 
@@ -57,6 +61,7 @@ SimDevices::SimDevices(const World& world, const SimDevicesConfig& config, rt::T
       free_space_(FreeSpace::compute(world)),
       coverage_(free_space_) {
   t0_ns_ = domain.now_ns();
+  robot_now_ns_ = t0_ns_;
   history_.add(domain.now_ns(), world.start());
   truth_.reserve(1 << 20);
   truth_.push_back({domain.now_ns(), world.start()});
@@ -71,16 +76,19 @@ bool SimDevices::open(std::string* error) {
          scip_pty_.link_to(scip_link(), error);
 }
 
-void SimDevices::pump_p3dx_wire(rt::TimeNs t_ns) {
-  // What the controller produced now goes on the line after what is still being sent.
+void SimDevices::queue_p3dx_output(rt::TimeNs t_ns) {
+  // What the controller produced at t goes on the line after what is still being sent.
   out_buf_.clear();
   robot_.take_output(out_buf_);
-  if (!out_buf_.empty()) {
-    const rt::TimeNs byte_ns = config_.baud > 0 ? 10 * rt::kNsPerS / config_.baud : 0;
-    const rt::TimeNs start = std::max(wire_free_ns_, t_ns);
-    wire_free_ns_ = start + byte_ns * static_cast<rt::TimeNs>(out_buf_.size());
-    wire_.push_back({wire_free_ns_, out_buf_});
-  }
+  if (out_buf_.empty()) return;
+  const rt::TimeNs byte_ns = config_.baud > 0 ? 10 * rt::kNsPerS / config_.baud : 0;
+  const rt::TimeNs start = std::max(wire_free_ns_, t_ns);
+  wire_free_ns_ = start + byte_ns * static_cast<rt::TimeNs>(out_buf_.size());
+  wire_.push_back({wire_free_ns_, out_buf_});
+}
+
+void SimDevices::pump_p3dx_wire(rt::TimeNs t_ns) {
+  queue_p3dx_output(t_ns);  // replies to what the host sent now
   while (!wire_.empty() && wire_.front().due_ns <= t_ns) {
     (void)arcos_pty_.write_master(wire_.front().bytes, 50);
     wire_.pop_front();
@@ -89,6 +97,15 @@ void SimDevices::pump_p3dx_wire(rt::TimeNs t_ns) {
 
 void SimDevices::step_to(rt::TimeNs t_ns) {
   std::uint8_t buf[1024];
+  // The robot up to now on its old commands, a millisecond at a time: a SIP goes on the line
+  // within 1 ms of the instant its odometry was taken (what the host's stamp assumes).
+  for (rt::TimeNs tau = robot_now_ns_ + rt::kNsPerMs; tau < t_ns; tau += rt::kNsPerMs) {
+    robot_.step(tau);
+    queue_p3dx_output(tau);
+  }
+  robot_.step(t_ns);
+  queue_p3dx_output(t_ns);
+  robot_now_ns_ = t_ns;
   // The host's bytes, stamped now (the host-to-robot line's time is not modelled).
   for (;;) {
     const drivers::IoResult r = arcos_pty_.read_master(buf, 0);
@@ -102,7 +119,6 @@ void SimDevices::step_to(rt::TimeNs t_ns) {
     if (r.status != drivers::IoStatus::kOk || r.bytes == 0) break;
     laser_.receive({reinterpret_cast<const char*>(buf), r.bytes}, t_ns);
   }
-  robot_.step(t_ns);
   const p3dx::P3dxTelemetry tel = robot_.telemetry();
   history_.add(t_ns, tel.true_pose);
   {

@@ -88,6 +88,7 @@ class SimDevices {
  private:
   void step_to(rt::TimeNs t_ns);
   void pump_p3dx_wire(rt::TimeNs t_ns);
+  void queue_p3dx_output(rt::TimeNs t_ns);
 
   const World& world_;
   SimDevicesConfig config_;
@@ -107,6 +108,7 @@ class SimDevices {
   };
   std::deque<WireFrame> wire_;
   rt::TimeNs wire_free_ns_ = 0;
+  rt::TimeNs robot_now_ns_ = 0;
   std::vector<std::uint8_t> out_buf_;
 
   mutable std::mutex mu_;  // the truth below
