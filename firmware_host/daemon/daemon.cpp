@@ -64,6 +64,7 @@ constexpr TimeNs kPlannerIdleNs = 200 * rt::kNsPerMs;
 constexpr double kBlockedGiveUp_s = 6.0;       // a goal braked for this long is given up
 constexpr double kOdomExtrapolateMax_s = 0.3;  // beyond the last SIP, at its speed, at most this
 constexpr double kLowBatteryV = 11.5;
+constexpr TimeNs kOdomWaitMaxNs = 250 * rt::kNsPerMs;  // a SIP every 100 ms plus its time on the wire
 constexpr std::size_t kLatencyCapacity = 1 << 21;
 
 double wrap_pi(double a) { return std::remainder(a, 2.0 * std::numbers::pi); }
@@ -191,7 +192,7 @@ class Daemon {
   std::atomic<bool> laser_streaming_{false};
   std::atomic<std::uint64_t> scans_done_{0};
   std::atomic<TimeNs> last_scan_ns_{0};
-  std::atomic<std::uint64_t> stale_commands_{0}, dropped_scans_{0};
+  std::atomic<std::uint64_t> stale_commands_{0}, dropped_scans_{0}, odom_extrapolated_{0};
   std::atomic<std::uint64_t> allocations_{0};
   std::atomic<int> features_{0};
   std::uint64_t max_scans_ = 0;  // replay: the recorded run's scan count
@@ -251,7 +252,7 @@ void Daemon::begin_shutdown(const char* why) {
   if (shutdown_.exchange(true)) return;
   shutdown_reason_ = why;
   event("shutting down: %s", why);
-  for (int e = 0; e <= kEvShutdown; ++e) domain_->post(e);
+  for (int e = 0; e <= kEvOdom; ++e) domain_->post(e);
 }
 
 void Daemon::start_thread(std::thread& t, int /*slot*/, void (Daemon::*body)()) {
@@ -315,7 +316,7 @@ void Daemon::arcos_thread() {
       // Stamped when its first byte left the robot: arrival minus its time on the wire.
       const TimeNs wire_ns = client.baud() > 0 ? static_cast<TimeNs>(rs.wire_bytes) * 10 * rt::kNsPerS / client.baud() : 0;
       OdomMsg o{rs.stamp_ns - wire_ns, rs.odom, rs.v_mps, rs.w_radps};
-      (void)odom_ring_.try_push(o);
+      if (odom_ring_.try_push(o)) domain_->post(kEvOdom);
       RobotMsg m;
       m.stamp_ns = o.stamp_ns;
       m.sip_count = rs.sip_count;
@@ -438,7 +439,7 @@ Pose2 Daemon::odom_at(TimeNs t) const {
 
 void Daemon::localization_thread() {
   domain_->enter(kSlotLocalization, "localization");
-  std::uint64_t seen_scan = 0, seen_done = 0;
+  std::uint64_t seen_scan = 0, seen_done = 0, seen_odom = 0;
   std::uint64_t scan_index = 0;
   PoseMsg pose;
   bool first = true;
@@ -467,21 +468,10 @@ void Daemon::localization_thread() {
     const core::LaserScan& scan = loc_scan_->scan;
     const TimeNs mono0 = rt::monotonic_now_ns();
     const std::uint64_t a0 = rt::thread_allocations();
+    TimeNs mono_seg_ns = 0;  // the per-scan work before the wait (counted in latency_us)
     const TimeNs t_last = scan.stamp_ns + static_cast<TimeNs>(scan.geometry.beam_period_s * 1e9 *
                                                                static_cast<double>(scan.beam_count > 0 ? scan.beam_count - 1 : 0));
-    const Pose2 odom0 = odom_at(scan.stamp_ns), odom1 = odom_at(t_last);
-    if (first) {
-      loc_->reset(start_pose_);
-      first = false;
-    }
-    const core::LocalizationResult r = loc_->process(scan, odom0, odom1);
-    const Pose2 est = loc_->pose();
-    pose.stamp_ns = scan.stamp_ns;
-    pose.T_map_base = est;
-    pose.odom_at_stamp = odom0;
-    pose.quality = r.quality;
-    pose.arrival_mono_ns = loc_scan_->arrival_mono_ns;
-    pose.scan_index = scan_index;
+    // The scan's obstacles go to the safety checks at once (the end-to-end path) ...
     const Pose2 T_bl = cfg_.localization.T_base_laser;
     std::uint32_t n = 0;
     for (std::uint32_t i = 0; i < scan.beam_count; ++i) {
@@ -493,6 +483,41 @@ void Daemon::localization_thread() {
       ++n;
     }
     pose.points = n;
+    pose.localized = false;
+    pose.stamp_ns = scan.stamp_ns;
+    pose.arrival_mono_ns = loc_scan_->arrival_mono_ns;
+    pose.scan_index = scan_index;
+    (void)pose_ring_.try_push(pose);
+    domain_->post(kEvPose);
+    mono_seg_ns = rt::monotonic_now_ns() - mono0;
+    // ... and the localizer waits for the SIP after the sweep's last beam: extrapolating the
+    // odometry over the 100 ms between SIPs (and 60 ms on a 9600-baud line) while the robot
+    // accelerates cost 0.3 deg per turn, kept in the map (bounded: a silent robot is not waited on).
+    const TimeNs wait_from = domain_->now_ns();
+    const TimeNs give_up = wait_from + kOdomWaitMaxNs;
+    auto newest_odom = [&] { return odom_hist_[(odom_head_ + odom_hist_.size() - 1) % odom_hist_.size()].stamp_ns; };
+    while (newest_odom() < t_last && domain_->now_ns() < give_up && !shutting_down()) {
+      if (domain_->wait(rt::WaitSpec{give_up, -1, -1, kEvOdom}, &seen_odom) == rt::WakeReason::kStopping) break;
+      while (odom_ring_.try_pop(o)) {
+        odom_hist_[odom_head_] = o;
+        odom_head_ = (odom_head_ + 1) % odom_hist_.size();
+        odom_count_ = std::min(odom_count_ + 1, odom_hist_.size());
+      }
+    }
+    if (newest_odom() < t_last) odom_extrapolated_.fetch_add(1, std::memory_order_relaxed);
+    const double waited_ms = static_cast<double>(domain_->now_ns() - wait_from) * 1e-6;
+    const TimeNs mono_loc0 = rt::monotonic_now_ns();
+    const Pose2 odom0 = odom_at(scan.stamp_ns), odom1 = odom_at(t_last);
+    if (first) {
+      loc_->reset(start_pose_);
+      first = false;
+    }
+    const core::LocalizationResult r = loc_->process(scan, odom0, odom1);
+    const Pose2 est = loc_->pose();
+    pose.localized = true;
+    pose.T_map_base = est;
+    pose.odom_at_stamp = odom0;
+    pose.quality = r.quality;
     (void)pose_ring_.try_push(pose);
     domain_->post(kEvPose);
     const TimeNs mono1 = rt::monotonic_now_ns();
@@ -503,7 +528,8 @@ void Daemon::localization_thread() {
     tm.odo = odom0;
     tm.matched = r.matched;
     tm.quality = r.quality;
-    tm.latency_us = static_cast<float>(static_cast<double>(mono1 - mono0) * 1e-3);
+    tm.latency_us = static_cast<float>(static_cast<double>(mono1 - mono_loc0 + mono_seg_ns) * 1e-3);
+    tm.odom_wait_ms = static_cast<float>(waited_ms);
     tm.features = static_cast<int>(loc_->map().size());
     (void)traj_ring_.try_push(tm);
     const std::size_t li = n_latency_.fetch_add(1);
@@ -613,14 +639,16 @@ void Daemon::control_thread() {
     };
     bool stepped = false;
     while (pose_ring_.try_pop(p)) {
-      have_pose = true;
-      est = p.T_map_base;
-      odom_at_est = p.odom_at_stamp;
-      est_stamp = p.stamp_ns;
-      quality = p.quality;
+      if (p.localized) {
+        have_pose = true;
+        est = p.T_map_base;
+        odom_at_est = p.odom_at_stamp;
+        est_stamp = p.stamp_ns;
+        quality = p.quality;
+      }
       nl = p.points;
       for (std::uint32_t i = 0; i < nl; ++i) laser_base[i] = Vec2(p.laser_base_xy[2 * i], p.laser_base_xy[2 * i + 1]);
-      step(p.arrival_mono_ns);
+      step(p.localized ? 0 : p.arrival_mono_ns);  // end to end: the first command from the scan
       stepped = true;
     }
     if (now >= next_tick) {
@@ -784,7 +812,8 @@ void Daemon::supervisor_thread() {
     const bool have_rm = robot_box_.read_latest(rm);
     if (opt_.mode != Mode::kLive && have_pm && pm.finished && have_rm && std::abs(rm.v_mps) < 1e-3 &&
         std::abs(rm.w_radps) < 1e-3) {
-      begin_shutdown("exploration complete, back at the root");
+      begin_shutdown(pm.complete ? "exploration complete, back at the root"
+                                 : "the explorer stopped where it was (goals given up), the robot at rest");
       break;
     }
     if (feeder_ && feeder_->finished() && scans_done_.load() == scans_seen) {
@@ -1045,6 +1074,11 @@ void Daemon::write_outputs(bool final_pass) {
   sm.extra["loop_closures"] = final_pass ? graph_->loop_edges() : 0;
   sm.extra["false_loop_closures"] = 0;
   sm.extra["stale_commands"] = stale_commands_.load();
+  sm.extra["odometry_extrapolated_scans"] = odom_extrapolated_.load();
+  std::vector<double> waits;
+  for (const TrajMsg& t : traj_) waits.push_back(t.odom_wait_ms);
+  const io::Percentiles pw = io::percentiles(waits);
+  sm.extra["odometry_wait_ms"] = {{"p50", pw.p50}, {"p99", pw.p99}, {"max", pw.max}};
   sm.extra["dropped_scans"] = dropped_scans_.load() + scan_ring_.dropped();
   sm.extra["matched_mean"] = static_cast<double>(matched_sum) / n;
   sm.extra["speed"] = opt_.speed;

@@ -34,6 +34,7 @@ enum Event : int {
   kEvPlanDone,      // planner -> localization: done with the map and the scan
   kEvGoalResult,    // control -> planner
   kEvShutdown,      // supervisor -> everyone
+  kEvOdom,          // arcos -> localization: a SIP in the odometry ring
 };
 
 /// One odometry reading (a SIP), stamped when its first byte left the robot.
@@ -61,7 +62,10 @@ struct ScanMsg {
 };
 
 /// A localized pose and what the safety checks need of its scan (localization -> control).
+/// A scan's obstacles for the safety checks as soon as it arrives (localized = false), then its
+/// localized pose once the odometry over its sweep is in (localized = true).
 struct PoseMsg {
+  bool localized = false;
   TimeNs stamp_ns = 0;          // the scan's (beam 0)
   core::Pose2 T_map_base;
   core::Pose2 odom_at_stamp;    // odometry at the same time (dead reckoning from here)
@@ -105,6 +109,7 @@ struct TrajMsg {
   int matched = 0;
   double quality = 0.0;
   float latency_us = 0.0f;
+  float odom_wait_ms = 0.0f;  // simulated or real time waited for the SIP after the sweep
   int features = 0;
 };
 

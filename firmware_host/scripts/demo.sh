@@ -1,23 +1,32 @@
 #!/usr/bin/env bash
-# `make demo`: runs the most complete end-to-end piece the project has today and says what it ran.
-# Today (no daemon yet): the simulated P3DX + URG-04LX in lockstep exploring the default world by
-# itself (the SRT planner choosing targets, the controller driving to them), localizing and mapping
-# with the B-spline core at every scan, writing the run outputs of shared/specs/run-outputs.md; and
-# the world drawn with ray-cast scans.
+# `make demo`: the daemon on the simulated robot. splamd --sim starts the emulated P3DX (ARCOS) and
+# URG-04LX (SCIP 2.0) on pseudo-terminals in a world and runs the unchanged daemon against them
+# through its real drivers: it explores by a Sensor-based Random Tree until nothing is left,
+# returns to the start and stops, localizing and mapping at every scan. Then the headline figures.
 set -euo pipefail
 build=${1:-build}
-out=${SPLAM_DEMO_OUT:-$build/demo}
+world=${SPLAM_DEMO_WORLD:-office}
+out=${SPLAM_DEMO_OUT:-$build/demo/$world}
+rm -rf "$out"
 mkdir -p "$out"
-bin="$build/bin"
 
-echo "demo 1/2: splam-world-demo: loading config/worlds/corridors.json, ray-casting URG-04LX scans along its tour -> $out/world/world.svg"
-"$bin/splam-world-demo" --out "$out/world"
-
-echo
-echo "demo 2/2: sim-tour --explore: the simulated P3DX (odometry error of a real robot) and URG-04LX (1% range"
-echo "  noise, swept beam by beam) explore corridors by a Sensor-based Random Tree until nothing is left,"
-echo "  then return to the start; features, association, pose correction and map update at every scan"
-echo "  -> $out/explore-corridors/ (summary.json, trajectory.csv, map.json, map.svg with the tree, map.pgm/yaml, events.log)"
-"$bin/sim-tour" --explore --world corridors --out "$out/explore-corridors"
-echo
-echo "demo: done. Open $out/explore-corridors/map.svg (map splines, SRT tree, estimated, odometry and true paths)."
+echo "demo: splamd --sim --world $world --out $out"
+echo "  (the emulated P3DX and URG-04LX on ptys in $out/devices; the daemon's threads, drivers,"
+echo "   localizer, SRT planner and controller as on the robot; simulated time, as fast as it goes)"
+"$build/bin/splamd" --sim --world "$world" --out "$out"
+python3 - "$out" <<'EOF'
+import json, sys
+out = sys.argv[1]
+s = json.load(open(out + "/summary.json"))
+print()
+print(f"demo: done in {s['wall_s']:.0f} s of wall time for {s['duration_s']:.0f} s simulated ({s['ended_by']})")
+print(f"  coverage {s['coverage']:.3f}, exploration complete: {s['exploration_complete']}, collisions {s['collisions']}")
+print(f"  ATE RMSE {s['ate_rmse_m']:.3f} m (odometry alone {s['odom_ate_rmse_m']:.2f} m), "
+      f"worst heading {s['max_heading_err_deg']:.2f} deg")
+print(f"  {s['features']} map features, {s['srt_nodes']} tree nodes, {s['scans']} scans, "
+      f"{s['distance_m']:.0f} m driven, allocations after start-up {s['allocations_after_init']}")
+print(f"  per-scan pipeline p99 {s['latency_us']['p99']:.0f} us; scan to command p50 "
+      f"{s['latency_e2e_us']['p50']:.0f} us")
+print(f"  open {out}/map.svg (splines, SRT tree, estimated, odometry and true paths); "
+      f"summary.json, trajectory.csv, map.json, map.pgm/yaml, events.log beside it")
+EOF
