@@ -175,7 +175,8 @@ class Daemon {
   rt::SpscRing<OdomMsg, 64> odom_ring_;
   rt::Mailbox<RobotMsg> robot_box_;
   rt::SpscRing<ScanMsg, 8> scan_ring_;
-  rt::SpscRing<PoseMsg, 8> pose_ring_;
+  rt::SpscRing<PoseMsg, 8> pose_ring_;      // localization -> control: localized poses
+  rt::SpscRing<PoseMsg, 8> obstacle_ring_;  // scip -> control: each scan's returns on arrival
   rt::SpscRing<CommandMsg, 32> cmd_ring_;
   rt::SpscRing<GoalResultMsg, 16> result_ring_;
   rt::Mailbox<PlannerMsg> planner_box_;
@@ -374,6 +375,8 @@ void Daemon::scip_thread() {
   }
   client.attach_io(domain_.get(), scip_tap_);
   auto msg = std::make_unique<ScanMsg>();
+  auto obstacles = std::make_unique<PoseMsg>();
+  const Pose2 T_bl = cfg_.localization.T_base_laser;
   bool reported = false;
   bool counting = false;
   while (!shutting_down()) {
@@ -392,6 +395,22 @@ void Daemon::scip_thread() {
     const drivers::scip::ReadResult r = client.read(&msg->scan, 100);
     if (r == drivers::scip::ReadResult::kScan) {
       msg->arrival_mono_ns = rt::monotonic_now_ns();
+      // Its obstacles to the safety checks at once (the end-to-end path), before localizing.
+      const core::LaserScan& sc = msg->scan;
+      std::uint32_t n = 0;
+      for (std::uint32_t i = 0; i < sc.beam_count; ++i) {
+        if (!sc.valid(i)) continue;
+        const double a = sc.geometry.angle(i), rr = sc.range_m[i];
+        const Vec2 p = T_bl.transform(Vec2(rr * std::cos(a), rr * std::sin(a)));
+        obstacles->laser_base_xy[2 * n] = static_cast<float>(p.x());
+        obstacles->laser_base_xy[2 * n + 1] = static_cast<float>(p.y());
+        ++n;
+      }
+      obstacles->points = n;
+      obstacles->localized = false;
+      obstacles->stamp_ns = sc.stamp_ns;
+      obstacles->arrival_mono_ns = msg->arrival_mono_ns;
+      if (obstacle_ring_.try_push(*obstacles)) domain_->post(kEvPose);
       if (scan_ring_.try_push(*msg))
         domain_->post(kEvScan);
       else
@@ -466,31 +485,10 @@ void Daemon::localization_thread() {
     if (odom_count_ == 0) continue;  // no odometry yet: nothing to pair the scan with
     if (max_scans_ > 0 && scan_index >= max_scans_) continue;  // a replay ends where the run did
     const core::LaserScan& scan = loc_scan_->scan;
-    const TimeNs mono0 = rt::monotonic_now_ns();
     const std::uint64_t a0 = rt::thread_allocations();
-    TimeNs mono_seg_ns = 0;  // the per-scan work before the wait (counted in latency_us)
     const TimeNs t_last = scan.stamp_ns + static_cast<TimeNs>(scan.geometry.beam_period_s * 1e9 *
                                                                static_cast<double>(scan.beam_count > 0 ? scan.beam_count - 1 : 0));
-    // The scan's obstacles go to the safety checks at once (the end-to-end path) ...
-    const Pose2 T_bl = cfg_.localization.T_base_laser;
-    std::uint32_t n = 0;
-    for (std::uint32_t i = 0; i < scan.beam_count; ++i) {
-      if (!scan.valid(i)) continue;
-      const double a = scan.geometry.angle(i), rr = scan.range_m[i];
-      const Vec2 p = T_bl.transform(Vec2(rr * std::cos(a), rr * std::sin(a)));
-      pose.laser_base_xy[2 * n] = static_cast<float>(p.x());
-      pose.laser_base_xy[2 * n + 1] = static_cast<float>(p.y());
-      ++n;
-    }
-    pose.points = n;
-    pose.localized = false;
-    pose.stamp_ns = scan.stamp_ns;
-    pose.arrival_mono_ns = loc_scan_->arrival_mono_ns;
-    pose.scan_index = scan_index;
-    (void)pose_ring_.try_push(pose);
-    domain_->post(kEvPose);
-    mono_seg_ns = rt::monotonic_now_ns() - mono0;
-    // ... and the localizer waits for the SIP after the sweep's last beam: extrapolating the
+    // The localizer waits for the SIP after the sweep's last beam: extrapolating the
     // odometry over the 100 ms between SIPs (and 60 ms on a 9600-baud line) while the robot
     // accelerates cost 0.3 deg per turn, kept in the map (bounded: a silent robot is not waited on).
     const TimeNs wait_from = domain_->now_ns();
@@ -515,6 +513,10 @@ void Daemon::localization_thread() {
     const core::LocalizationResult r = loc_->process(scan, odom0, odom1);
     const Pose2 est = loc_->pose();
     pose.localized = true;
+    pose.stamp_ns = scan.stamp_ns;
+    pose.arrival_mono_ns = loc_scan_->arrival_mono_ns;
+    pose.scan_index = scan_index;
+    pose.points = 0;  // its obstacles went to the controller when it arrived
     pose.T_map_base = est;
     pose.odom_at_stamp = odom0;
     pose.quality = r.quality;
@@ -528,7 +530,7 @@ void Daemon::localization_thread() {
     tm.odo = odom0;
     tm.matched = r.matched;
     tm.quality = r.quality;
-    tm.latency_us = static_cast<float>(static_cast<double>(mono1 - mono_loc0 + mono_seg_ns) * 1e-3);
+    tm.latency_us = static_cast<float>(static_cast<double>(mono1 - mono_loc0) * 1e-3);
     tm.odom_wait_ms = static_cast<float>(waited_ms);
     tm.features = static_cast<int>(loc_->map().size());
     (void)traj_ring_.try_push(tm);
@@ -638,6 +640,12 @@ void Daemon::control_thread() {
       domain_->post(kEvCommand);
     };
     bool stepped = false;
+    while (obstacle_ring_.try_pop(p)) {
+      nl = p.points;
+      for (std::uint32_t i = 0; i < nl; ++i) laser_base[i] = Vec2(p.laser_base_xy[2 * i], p.laser_base_xy[2 * i + 1]);
+      step(p.arrival_mono_ns);  // end to end: the first command from the scan
+      stepped = true;
+    }
     while (pose_ring_.try_pop(p)) {
       if (p.localized) {
         have_pose = true;
@@ -646,9 +654,7 @@ void Daemon::control_thread() {
         est_stamp = p.stamp_ns;
         quality = p.quality;
       }
-      nl = p.points;
-      for (std::uint32_t i = 0; i < nl; ++i) laser_base[i] = Vec2(p.laser_base_xy[2 * i], p.laser_base_xy[2 * i + 1]);
-      step(p.localized ? 0 : p.arrival_mono_ns);  // end to end: the first command from the scan
+      step(0);
       stepped = true;
     }
     if (now >= next_tick) {
