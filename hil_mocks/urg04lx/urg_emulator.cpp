@@ -15,6 +15,26 @@ namespace {
 constexpr std::uint32_t kTimerModulus = 1u << 24;
 constexpr double kStepRad = 2.0 * std::numbers::pi / UrgEmulator::kAres;
 constexpr int kCodeOthers = 6;       // URG-04LX error code "others" (used for grazing beams)
+
+}  // namespace
+
+namespace {
+/// A real wall's end is a face the beam meets head on; the world's walls have no thickness, so
+/// seen end on they would give only grazing beams and stand invisible in front of the robot (it
+/// touched such ends in office and corridors). Hits this close to an open wall's end count as the
+/// end face: measured, not dropped.
+constexpr double kWallEndFace_m = 0.05;
+}  // namespace
+
+bool UrgEmulator::near_wall_end(const RayHit& hit, const core::Vec2& origin, double angle_rad) const {
+  if (world_ == nullptr || hit.element < 0 || hit.element >= static_cast<int>(world_->elements().size())) return false;
+  const WallElement& e = world_->elements()[static_cast<std::size_t>(hit.element)];
+  if ((e.type != WallType::kSegment && e.type != WallType::kPolyline) || e.closed || e.points.size() < 2) return false;
+  const core::Vec2 p = origin + hit.range_m * core::Vec2(std::cos(angle_rad), std::sin(angle_rad));
+  return (p - e.points.front()).norm() < kWallEndFace_m || (p - e.points.back()).norm() < kWallEndFace_m;
+}
+
+namespace {
 constexpr int kCodeNeighbours = 7;   // "preceding and succeeding steps have errors"
 constexpr int kCodeNotMeasurable = 19;  // steps outside AMIN..AMAX
 constexpr std::size_t kMaxCommandLine = 128;
@@ -429,7 +449,7 @@ UrgTruthScan UrgEmulator::measure(std::uint64_t k, int start, int end, int clust
       continue;
     }
     truth[i] = hit->range_m;
-    if (hit->incidence_rad > config_.grazing_incidence_rad) {
+    if (hit->incidence_rad > config_.grazing_incidence_rad && !near_wall_end(*hit, T_world_laser.translation(), angle)) {
       raw[i] = kCodeOthers;
       continue;
     }

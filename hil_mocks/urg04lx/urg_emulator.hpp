@@ -21,6 +21,7 @@
 namespace splam::hil {
 
 class World;
+struct RayHit;
 
 struct UrgEmulatorConfig {
   /// Gaussian range noise, standard deviation as a fraction of the range (the paper's 1 %).
@@ -140,6 +141,7 @@ class UrgEmulator {
   /// Measures steps start..end of rotation k; fills the truth record and the wire values.
   UrgTruthScan measure(std::uint64_t k, int start, int end, int cluster, bool two_char);
   std::string frame_body(const UrgTruthScan& s) const;
+  bool near_wall_end(const RayHit& hit, const core::Vec2& origin, double angle_rad) const;
 
   UrgEmulatorConfig config_;
   const World* world_;
