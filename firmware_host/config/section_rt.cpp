@@ -22,6 +22,8 @@ void read_section(TableReader& t, rt::RtConfig& out) {
   read_thread(threads, "logger", out.logger);
   read_thread(threads, "planner", out.planner);
   read_thread(threads, "scip", out.scip);
+  read_thread(threads, "io", out.io);
+  read_thread(threads, "supervisor", out.supervisor);
 }
 
 }  // namespace splam::host

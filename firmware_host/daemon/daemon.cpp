@@ -230,6 +230,7 @@ class Daemon {
   CtlServer ctl_;
   bool ctl_open_ = false;
   SystemdNotifier notifier_;
+  rt::RtSetup rt_setup_;
   std::chrono::steady_clock::time_point last_refresh_{};
   std::chrono::steady_clock::time_point last_status_{};
   std::uint64_t write_failures_ = 0;
@@ -256,8 +257,19 @@ void Daemon::begin_shutdown(const char* why) {
   for (int e = 0; e <= kEvOdom; ++e) domain_->post(e);
 }
 
-void Daemon::start_thread(std::thread& t, int /*slot*/, void (Daemon::*body)()) {
-  t = std::thread([this, body] { (this->*body)(); });
+void Daemon::start_thread(std::thread& t, int slot, void (Daemon::*body)()) {
+  t = std::thread([this, body, slot] {
+    // Its [rt.threads.*] entry; without the privileges the thread runs normally (one warning).
+    static constexpr const char* kNames[] = {"devices", "arcos", "scip", "localization", "control", "planner", "supervisor", "io"};
+    const rt::RtConfig& r = cfg_.rt;
+    const rt::ThreadRtParams* p[] = {nullptr, &r.arcos, &r.scip, &r.localization, &r.control, &r.planner, &r.supervisor, &r.io};
+    if (opt_.mode == Mode::kLive && p[slot] != nullptr) {
+      rt_setup_.apply_to_self(*p[slot], kNames[slot]);
+      if (p[slot]->priority > 0) rt::prefault_stack(static_cast<std::size_t>(r.prefault_stack_kib) * 1024);
+    }
+    ::pthread_setname_np(::pthread_self(), kNames[slot]);
+    (this->*body)();
+  });
 }
 
 // --- arcos ---------------------------------------------------------------------------------------
@@ -799,11 +811,14 @@ void Daemon::supervisor_thread() {
   std::uint64_t scans_seen = 0;
   TimeNs scans_stalled_since = -1;
   bool laser_silence_reported = false;
+  bool rt_reported = false;
   while (!shutting_down()) {
     next += kSupervisorPeriodNs;
     if (domain_->sleep_until(next) == rt::WakeReason::kStopping) break;
     const TimeNs now = domain_->now_ns();
     const double t_s = static_cast<double>(now - t0_ns_) * 1e-9;
+    if (!rt_reported && !rt_setup_.warning().empty()) event("%s", rt_setup_.warning().c_str());
+    rt_reported = true;
     if (g_signal != 0) {
       begin_shutdown(g_signal == SIGINT ? "SIGINT" : "SIGTERM");
       break;
@@ -1224,6 +1239,9 @@ int Daemon::run() {
   if (rc != kExitOk) return rc;
   std::signal(SIGTERM, on_signal);
   std::signal(SIGINT, on_signal);
+  // Real-time set-up on the robot only (a simulated run is judged by its results, not its timing).
+  if (opt_.mode == Mode::kLive && cfg_.rt.lock_memory)
+    rt_setup_.lock_memory(static_cast<std::size_t>(cfg_.rt.prefault_stack_kib) * 1024);
   std::thread devices, arcos, scip, loc, control, planner, supervisor, io;
   // Every thread is announced before any starts: simulated time moves only once all are in.
   if (devices_ || feeder_) domain_->expect(kSlotDevices);

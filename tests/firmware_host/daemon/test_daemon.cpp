@@ -257,3 +257,26 @@ TEST_CASE("splamd: bad input gets the exit code of the README's table and a mess
   CHECK(slurp(d / "version.log").rfind("splamd ", 0) == 0);
   fs::remove_all(d);
 }
+
+TEST_CASE("splamd on the robot with no devices: waits for them, runs unprivileged when refused, stops on SIGTERM") {
+  const fs::path d = fresh_dir("live");
+  // No /dev/p3dx, no /dev/urg here: the daemon must keep trying, never simulate, never exit.
+  std::ofstream(d / "robot.toml") << slurp(splam::test::source_dir() / "config" / "splamd.toml");
+  ::setenv("SPLAM_RT_FORCE_UNPRIVILEGED", "1", 1);  // CI is root: force the refusal
+  const pid_t pid = spawn({"--config", (d / "robot.toml").string(), "--socket", (d / "ctl.sock").string(), "--out",
+                           (d / "out").string()},
+                          d / "log");
+  ::unsetenv("SPLAM_RT_FORCE_UNPRIVILEGED");
+  std::this_thread::sleep_for(std::chrono::seconds(3));
+  int st = 0;
+  REQUIRE(::waitpid(pid, &st, WNOHANG) == 0);  // still up
+  REQUIRE(run({"ctl", "--socket", (d / "ctl.sock").string(), "status"}, d / "status.log") == 0);
+  CHECK(slurp(d / "status.log").find("robot: not connected") != std::string::npos);
+  ::kill(pid, SIGTERM);
+  CHECK(wait_exit(pid) == 0);
+  const std::string events = slurp(d / "out" / "events.log");
+  CHECK(events.find("urg: not ready") != std::string::npos);
+  CHECK(events.find("unprivileged") != std::string::npos);
+  CHECK(summary(d / "out")["mode"] == "live");
+  fs::remove_all(d);
+}
