@@ -19,6 +19,7 @@
 #include "drivers/serial/serial_config.hpp"
 #include "firmware_host/config/toml_reader.hpp"
 #include "firmware_host/io/carmen_log.hpp"
+#include "firmware_host/io/run_store.hpp"
 #include "hil_mocks/sim/sim_config.hpp"
 #include "rt/log_config.hpp"
 #include "rt/rt_config.hpp"
@@ -34,6 +35,7 @@ struct SplamConfig {
   core::LocalizerParams localization;  // [localization]
   rt::LogConfig log;              // [log]
   core::MapParams map;            // [map]
+  io::OutputConfig output;        // [output] (runs without --out, and how much of them is kept)
   core::PlannerParams planner;    // [planner] (the SRT explorer)
   rt::RtConfig rt;                // [rt]
   drivers::scip::UrgConfig scip;  // [scip] (device/baud/reconnect from [serial.scip])
@@ -49,6 +51,7 @@ void read_section(TableReader& t, core::GraphMapperParams& out);  // section_gra
 void read_section(TableReader& t, core::LocalizerParams& out);   // section_localization.cpp
 void read_section(TableReader& t, rt::LogConfig& out);          // section_log.cpp
 void read_section(TableReader& t, core::MapParams& out);        // section_map.cpp
+void read_section(TableReader& t, io::OutputConfig& out);       // section_output.cpp
 void read_section(TableReader& t, core::PlannerParams& out);    // section_planner.cpp
 void read_section(TableReader& t, rt::RtConfig& out);           // section_rt.cpp
 void read_section(TableReader& t, drivers::scip::UrgConfig& out);  // section_scip.cpp

@@ -33,6 +33,7 @@
 #include "firmware_host/daemon/sd_notify.hpp"
 #include "firmware_host/io/map_export.hpp"
 #include "firmware_host/io/run_outputs.hpp"
+#include "firmware_host/io/run_store.hpp"
 #include "firmware_host/record/recording.hpp"
 #include "hil_mocks/sim/sim_devices.hpp"
 #include "hil_mocks/world/world.hpp"
@@ -1119,21 +1120,22 @@ void Daemon::write_outputs(bool final_pass) {
 
 // --- set-up and the run --------------------------------------------------------------------------
 
-fs::path default_out_dir() {
-  const char* state = std::getenv("STATE_DIRECTORY");
-  fs::path base = state != nullptr && *state != '\0' ? fs::path(state) : ::geteuid() == 0 ? fs::path("/var/lib/splamd")
-                                                                                     : fs::path(std::getenv("HOME") ? std::getenv("HOME") : "/tmp") / ".local/state/splamd";
+fs::path default_out_dir(const io::OutputConfig& c) {
   char stamp[32];
   const std::time_t now = std::time(nullptr);
   std::strftime(stamp, sizeof stamp, "%Y%m%d-%H%M%S", std::gmtime(&now));
-  return base / "runs" / stamp;
+  return io::runs_folder(c) / stamp;
 }
 
 int Daemon::prepare() {
   wall0_ = std::chrono::steady_clock::now();
-  out_ = opt_.out_dir.empty() ? default_out_dir() : opt_.out_dir;
+  out_ = opt_.out_dir.empty() ? default_out_dir(cfg_.output) : opt_.out_dir;
   std::error_code ec;
   fs::create_directories(out_, ec);
+  std::vector<std::string> prune_errors;
+  std::vector<fs::path> pruned;
+  if (opt_.out_dir.empty() && cfg_.output.keep_mib > 0)  // the state folder keeps the newest runs within its size
+    pruned = io::prune_runs(out_.parent_path(), cfg_.output.keep_mib << 20, out_, &prune_errors);
   std::string err;
   if (ec || !events_.open(out_ / "events.log", err)) {
     std::fprintf(stderr, "splamd: cannot use the output folder %s: %s\n", out_.string().c_str(),
@@ -1229,6 +1231,8 @@ int Daemon::prepare() {
   } else {
     events_.event(0.0, "no control socket: " + (sock.size() >= 100 ? sock + ": path too long" : err));
   }
+  for (const fs::path& p : pruned) events_.event(0.0, "deleted the old run " + p.string() + " ([output] keep_mib)");
+  for (const std::string& e : prune_errors) events_.event(0.0, "cannot delete an old run: " + e);
   events_.event(0.0, std::string("splamd ") + SPLAMD_VERSION + " started: " + (opt_.mode == Mode::kLive ? "live" : opt_.mode == Mode::kSim ? "sim " + opt_.world : "replay " + opt_.replay_file) +
                          ", config " + opt_.config_file.string() + ", seed " + std::to_string(opt_.seed));
   return kExitOk;
