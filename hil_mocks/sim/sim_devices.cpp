@@ -16,12 +16,15 @@ constexpr double kLaserRangeMax_m = 5.6;
 void apply_odometry_error(const OdometryErrorParams& e, p3dx::P3dxParams& p) {
   // The encoders see true travel / (1 + wheel error): odometry reports ds (1 + scale_error) when
   // both wheels are off by 1 / (1 + scale_error) - 1. Driving straight, the heading drifts by
-  // (e_left - e_right) / wheelbase per metre; a wheelbase longer than nominal scales every turn.
+  // (e_left - e_right) / wheelbase per metre.
   const double common = 1.0 / (1.0 + e.scale_error) - 1.0;
   const double half_diff = 0.5 * e.heading_bias_rad_per_m * p.wheelbase_m;
   p.left_wheel_error = common + half_diff;
   p.right_wheel_error = common - half_diff;
-  p.wheelbase_error = e.rot_scale_error;
+  // A turn in place is reported as (b_true / b_nominal) / (1 + common) of the true one: the
+  // wheelbase takes the wheels' common error out, so turns are off by rot_scale_error alone (the
+  // wheelbase set to rot_scale_error reported turns 3 % long, not 1 %).
+  p.wheelbase_error = (1.0 + e.rot_scale_error) * (1.0 + common) - 1.0;
   // Random wheel travel: heading noise sqrt(2) n / wheelbase per sqrt(metre), matched to the
   // heading's random walk of [sim.odometry] (the translation's then comes out at n / sqrt(2), below
   // the harness's: one wheel noise cannot match both, and the heading is what drifts a map). Taking
