@@ -5,7 +5,7 @@
 # returns to the start and stops, localizing and mapping at every scan. Then the headline figures.
 set -euo pipefail
 build=${1:-build}
-world=${SPLAM_DEMO_WORLD:-office}
+world=${SPLAM_DEMO_WORLD:-corridors}
 out=${SPLAM_DEMO_OUT:-$build/demo/$world}
 rm -rf "$out"
 mkdir -p "$out"

@@ -280,3 +280,19 @@ TEST_CASE("splamd on the robot with no devices: waits for them, runs unprivilege
   CHECK(summary(d / "out")["mode"] == "live");
   fs::remove_all(d);
 }
+
+TEST_CASE("splamd --sim explores corridors through the real drivers: coverage, ATE, no collision, no allocation") {
+  // The issue's limits for the whole exploration of the default world at full speed (about 70 s).
+  const fs::path d = fresh_dir("corridors");
+  REQUIRE(run({"--sim", "--quiet", "--out", (d / "out").string()}, d / "log") == 0);
+  const nlohmann::json s = summary(d / "out");
+  INFO(s.dump(1));
+  CHECK(s["exploration_complete"].get<bool>());
+  CHECK(s["ended_by"] == "exploration complete, back at the root");
+  CHECK(s["coverage"].get<double>() >= 0.98);
+  CHECK(s["ate_rmse_m"].get<double>() <= 0.05);
+  CHECK(s["odom_ate_rmse_m"].get<double>() >= 10.0 * s["ate_rmse_m"].get<double>());
+  CHECK(s["collisions"].get<int>() == 0);
+  CHECK(s["allocations_after_init"].get<int>() == 0);
+  fs::remove_all(d);
+}
