@@ -143,12 +143,7 @@ int run_explore(const std::string& world_arg, const std::string& out_arg, const 
     sm.extra["plans"] = x.plans;
     sm.extra["commands"] = x.commands;
     sm.extra["command_hash"] = std::to_string(x.command_hash);
-    sm.extra["kidnaps"] = 0;
-    sm.extra["relocalized"] = 0;
-    sm.extra["relocalization_s"] = nlohmann::json::array();
-    sm.extra["kidnaps_detected"] = 0;
-    sm.extra["kidnap_detection_s"] = nlohmann::json::array();
-    sm.extra["false_kidnap_detections"] = 0;
+    host::io::set_no_kidnaps(sm.extra);
     sm.extra["loop_closures"] = r.loop_edges;
     sm.extra["false_loop_closures"] = 0;
     sm.extra["loop_optimizations"] = r.optimizations;

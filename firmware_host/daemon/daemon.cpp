@@ -1087,12 +1087,7 @@ void Daemon::write_outputs(bool final_pass) {
     sm.extra["seed"] = opt_.seed;
   }
   sm.extra["exploration_complete"] = have_pm && pm.complete;
-  sm.extra["kidnaps"] = 0;
-  sm.extra["relocalized"] = 0;
-  sm.extra["relocalization_s"] = nlohmann::json::array();
-  sm.extra["kidnaps_detected"] = 0;
-  sm.extra["kidnap_detection_s"] = nlohmann::json::array();
-  sm.extra["false_kidnap_detections"] = 0;
+  io::set_no_kidnaps(sm.extra);
   sm.extra["loop_closures"] = final_pass ? graph_->loop_edges() : 0;
   sm.extra["false_loop_closures"] = 0;
   sm.extra["stale_commands"] = stale_commands_.load();

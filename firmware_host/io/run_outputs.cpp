@@ -325,6 +325,15 @@ Percentiles percentiles(std::vector<double>& v) {
   return p;
 }
 
+void set_no_kidnaps(nlohmann::json& extra) {
+  extra["kidnaps"] = 0;
+  extra["relocalized"] = 0;
+  extra["relocalization_s"] = nlohmann::json::array();
+  extra["kidnaps_detected"] = 0;
+  extra["kidnap_detection_s"] = nlohmann::json::array();
+  extra["false_kidnap_detections"] = 0;
+}
+
 nlohmann::json summary_json(const RunSummary& s) {
   nlohmann::json j = s.extra.is_object() ? s.extra : nlohmann::json::object();
   j["mode"] = s.mode;

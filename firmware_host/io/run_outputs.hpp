@@ -90,6 +90,10 @@ struct RunSummary {
   nlohmann::json extra = nlohmann::json::object();  // further keys (sim figures, settings)
 };
 nlohmann::json summary_json(const RunSummary& s);
+/// The kidnap keys of a simulated run's summary where nothing kidnaps the robot (no kidnap
+/// injected, none detected): kidnaps, relocalized, relocalization_s, kidnaps_detected,
+/// kidnap_detection_s, false_kidnap_detections.
+void set_no_kidnaps(nlohmann::json& extra);
 bool write_summary_json(const std::filesystem::path& path, const RunSummary& s, std::string& error);
 
 /// events.log: one event a line, time first ("12.345678 relocalized after 3.2 s").
