@@ -525,7 +525,7 @@ void ArcosClient::write_output(TimeNs now_ns) {
 
 std::pair<int, int> ArcosClient::wire_velocity(double v_mps, double w_radps) const {
   if (params_.use_vel2) {
-    const double half_track_mm = 1.0 / factors_.diff_conv;
+    const double half_track_mm = 1.0 / factors_.diff_conv;  // (R - L) / 2 * diff = w
     const double vl = v_mps * 1000.0 - w_radps * half_track_mm;
     const double vr = v_mps * 1000.0 + w_radps * half_track_mm;
     return {vel2_value(vl, vr, factors_.vel2_divisor_mmps), 0};
@@ -535,15 +535,9 @@ std::pair<int, int> ArcosClient::wire_velocity(double v_mps, double w_radps) con
 }
 
 bool ArcosClient::send_velocity(double v_mps, double w_radps) {
-  if (params_.use_vel2) {
-    const double half_track_mm = 1.0 / factors_.diff_conv;  // (R - L) / 2 * diff = w
-    const double vl = v_mps * 1000.0 - w_radps * half_track_mm;
-    const double vr = v_mps * 1000.0 + w_radps * half_track_mm;
-    return send_int(Cmd::kVel2, vel2_value(vl, vr, factors_.vel2_divisor_mmps));
-  }
-  const int v_mmps = static_cast<int>(std::lround(v_mps * 1000.0 / factors_.vel_conv_mmps));
-  const int w_dps = static_cast<int>(std::lround(w_radps / kDegToRad));
-  return send_int(Cmd::kVel, v_mmps) && send_int(Cmd::kRVel, w_dps);
+  const auto [first, second] = wire_velocity(v_mps, w_radps);
+  if (params_.use_vel2) return send_int(Cmd::kVel2, first);
+  return send_int(Cmd::kVel, first) && send_int(Cmd::kRVel, second);
 }
 
 bool ArcosClient::send(const Frame& f) {
