@@ -144,19 +144,18 @@ int open_tcp(const std::string& spec, std::string& why) {
   for (addrinfo* a = res; a != nullptr && fd < 0; a = a->ai_next) {
     fd = ::socket(a->ai_family, a->ai_socktype | SOCK_NONBLOCK | SOCK_CLOEXEC, a->ai_protocol);
     if (fd < 0) continue;
-    if (::connect(fd, a->ai_addr, a->ai_addrlen) != 0 && errno == EINPROGRESS) {
+    if (::connect(fd, a->ai_addr, a->ai_addrlen) == 0) break;  // at once (loopback)
+    if (errno == EINPROGRESS) {
       pollfd p{fd, POLLOUT, 0};
       int soerr = 0;
       socklen_t len = sizeof soerr;
       if (::poll(&p, 1, 2000) == 1 && ::getsockopt(fd, SOL_SOCKET, SO_ERROR, &soerr, &len) == 0 && soerr == 0) break;
       why = std::string("cannot connect: ") + (soerr != 0 ? std::strerror(soerr) : "timed out");
-      ::close(fd);
-      fd = -1;
-    } else if (errno != 0 && errno != EINPROGRESS) {
+    } else {
       why = std::string("cannot connect: ") + std::strerror(errno);
-      ::close(fd);
-      fd = -1;
     }
+    ::close(fd);
+    fd = -1;
   }
   ::freeaddrinfo(res);
   if (fd >= 0) {
@@ -173,7 +172,6 @@ bool SerialPort::open(const std::string& path, int baud, std::string* error) {
   path_ = path;
   if (path.rfind("tcp:", 0) == 0) {
     std::string why;
-    errno = 0;
     const int fd = open_tcp(path, why);
     if (fd < 0) {
       set_error(error, path, why);
