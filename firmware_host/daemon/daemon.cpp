@@ -154,7 +154,8 @@ class Daemon {
 
   // Helpers.
   Pose2 odom_at(TimeNs t_ns) const;
-  void drain_io(bool final_pass);
+  void take_odometry();  // the localization thread's: the SIPs arcos pushed into its history
+  void drain_io();
   void write_outputs(bool final_pass);
   std::string status_text() const;
   void handle_ctl(const CtlRequest& r, std::string& reply);
@@ -226,7 +227,6 @@ class Daemon {
   io::EventLog events_;
   record::RecordingWriter recorder_;
   bool recording_ = false;
-  std::uint64_t recorded_chunks_ = 0;
   std::string record_error_;
   CtlServer ctl_;
   bool ctl_open_ = false;
@@ -235,9 +235,7 @@ class Daemon {
   std::chrono::steady_clock::time_point last_refresh_{};
   std::chrono::steady_clock::time_point last_status_{};
   std::uint64_t write_failures_ = 0;
-  RecordTap* arcos_tap_ = nullptr;
-  RecordTap* scip_tap_ = nullptr;
-  std::unique_ptr<RecordTap> arcos_tap_owned_, scip_tap_owned_;
+  std::unique_ptr<RecordTap> arcos_tap_, scip_tap_;
   int exit_code_ = kExitOk;
 };
 
@@ -284,7 +282,7 @@ void Daemon::arcos_thread() {
     event("arcos: %s", err.c_str());
     begin_shutdown("bad [arcos] parameters");
   }
-  client.attach_io(domain_.get(), arcos_tap_);
+  client.attach_io(domain_.get(), arcos_tap_.get());
   if (client.activate(domain_->now_ns(), &err) != drivers::arcos::ArcosStatus::kOk)
     event("arcos: %s (retrying)", err.c_str());
   const int rx_channel = rt::pty_channel(params.port, true);
@@ -294,7 +292,6 @@ void Daemon::arcos_thread() {
   bool counting = false;
   std::uint64_t a0 = 0;
   bool was_enabled = false;
-  drivers::arcos::ClientState last_state = client.state();
   while (!shutting_down()) {
     rt::WaitSpec w;
     w.deadline_ns = next;
@@ -362,7 +359,6 @@ void Daemon::arcos_thread() {
     if (ev & drivers::arcos::kEventStall) event("p3dx: wheel stall");
     if (ev & drivers::arcos::kEventCmdTimeout) event("p3dx: command timed out, stopped");
     if (ev & drivers::arcos::kEventOdomGap) event("p3dx: odometry gap (new session)");
-    if (client.state() != last_state) last_state = client.state();
     if (counting) allocations_.fetch_add(rt::thread_allocations() - a0, std::memory_order_relaxed);
     counting = client.state() == drivers::arcos::ClientState::kActive;
     while (next <= now) next += kArcosPeriodNs;
@@ -386,7 +382,7 @@ void Daemon::scip_thread() {
     event("scip: bad [scip] parameters");
     begin_shutdown("bad [scip] parameters");
   }
-  client.attach_io(domain_.get(), scip_tap_);
+  client.attach_io(domain_.get(), scip_tap_.get());
   auto msg = std::make_unique<ScanMsg>();
   auto obstacles = std::make_unique<PoseMsg>();
   const Pose2 T_bl = cfg_.localization.T_base_laser;
@@ -469,6 +465,15 @@ Pose2 Daemon::odom_at(TimeNs t) const {
   return at(odom_count_ - 1).odom;
 }
 
+void Daemon::take_odometry() {
+  OdomMsg o;
+  while (odom_ring_.try_pop(o)) {
+    odom_hist_[odom_head_] = o;
+    odom_head_ = (odom_head_ + 1) % odom_hist_.size();
+    odom_count_ = std::min(odom_count_ + 1, odom_hist_.size());
+  }
+}
+
 void Daemon::localization_thread() {
   domain_->enter(kSlotLocalization, "localization");
   std::uint64_t seen_scan = 0, seen_done = 0, seen_odom = 0;
@@ -483,12 +488,7 @@ void Daemon::localization_thread() {
         break;
       continue;
     }
-    OdomMsg o;
-    while (odom_ring_.try_pop(o)) {
-      odom_hist_[odom_head_] = o;
-      odom_head_ = (odom_head_ + 1) % odom_hist_.size();
-      odom_count_ = std::min(odom_count_ + 1, odom_hist_.size());
-    }
+    take_odometry();
     if (!scan_ring_.try_pop(*loc_scan_)) {
       if (domain_->wait(rt::WaitSpec{domain_->now_ns() + 500 * rt::kNsPerMs, -1, -1, kEvScan}, &seen_scan) ==
           rt::WakeReason::kStopping)
@@ -509,11 +509,7 @@ void Daemon::localization_thread() {
     auto newest_odom = [&] { return odom_hist_[(odom_head_ + odom_hist_.size() - 1) % odom_hist_.size()].stamp_ns; };
     while (newest_odom() < t_last && domain_->now_ns() < give_up && !shutting_down()) {
       if (domain_->wait(rt::WaitSpec{give_up, -1, -1, kEvOdom}, &seen_odom) == rt::WakeReason::kStopping) break;
-      while (odom_ring_.try_pop(o)) {
-        odom_hist_[odom_head_] = o;
-        odom_head_ = (odom_head_ + 1) % odom_hist_.size();
-        odom_count_ = std::min(odom_count_ + 1, odom_hist_.size());
-      }
+      take_odometry();
     }
     if (newest_odom() < t_last) odom_extrapolated_.fetch_add(1, std::memory_order_relaxed);
     const double waited_ms = static_cast<double>(domain_->now_ns() - wait_from) * 1e-6;
@@ -889,8 +885,7 @@ void Daemon::supervisor_thread() {
 
 // --- io ------------------------------------------------------------------------------------------
 
-void Daemon::drain_io(bool final_pass) {
-  (void)final_pass;
+void Daemon::drain_io() {
   TrajMsg tm;
   while (traj_ring_.try_pop(tm)) traj_.push_back(tm);
   EventMsg em;
@@ -911,7 +906,6 @@ void Daemon::drain_io(bool final_pass) {
         record_error_ = err;
         events_.event(static_cast<double>(c.t_ns - t0_ns_) * 1e-9, "recording stopped: " + err);
       }
-      ++recorded_chunks_;
     }
   }
 }
@@ -969,7 +963,7 @@ void Daemon::io_thread() {
   domain_->enter(kSlotIo, "io");
   while (!(shutting_down() && arcos_done_.load() && scip_done_.load())) {
     if (domain_->sleep_until(domain_->now_ns() + kIoPeriodNs) == rt::WakeReason::kStopping) break;
-    drain_io(false);
+    drain_io();
     if (ctl_open_) ctl_.poll(0, [this](const CtlRequest& r) {
       std::string reply;
       handle_ctl(r, reply);
@@ -1193,10 +1187,8 @@ int Daemon::prepare() {
   latency_us_.assign(kLatencyCapacity, 0.0f);
   latency_e2e_us_.assign(kLatencyCapacity, 0.0f);
   traj_.reserve(1 << 16);
-  arcos_tap_owned_ = std::make_unique<RecordTap>(arcos_rec_ring_, *domain_, record::Stream::kArcosRx, record::Stream::kArcosTx);
-  scip_tap_owned_ = std::make_unique<RecordTap>(scip_rec_ring_, *domain_, record::Stream::kScipRx, record::Stream::kScipTx);
-  arcos_tap_ = arcos_tap_owned_.get();
-  scip_tap_ = scip_tap_owned_.get();
+  arcos_tap_ = std::make_unique<RecordTap>(arcos_rec_ring_, *domain_, record::Stream::kArcosRx, record::Stream::kArcosTx);
+  scip_tap_ = std::make_unique<RecordTap>(scip_rec_ring_, *domain_, record::Stream::kScipRx, record::Stream::kScipTx);
   if (!opt_.record_file.empty()) {
     record::Header h;
     h.seed = opt_.seed;
@@ -1267,7 +1259,7 @@ int Daemon::run() {
     feeder_->stop();
     devices.join();
   }
-  drain_io(true);
+  drain_io();
   if (sim_domain_ != nullptr && sim_domain_->deadlocked()) {
     events_.event(static_cast<double>(end_ns - t0_ns_) * 1e-9, "internal error: every thread waits on nothing: " + sim_domain_->deadlock_report());
     exit_code_ = kExitInternal;
