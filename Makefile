@@ -4,7 +4,7 @@ SHELL := /bin/bash
 JOBS ?= $(shell nproc)
 DEB_PACKAGES := build-essential cmake pkg-config git libeigen3-dev libspdlog-dev libfmt-dev \
   libusb-1.0-0-dev catch2 libtomlplusplus-dev nlohmann-json3-dev libbenchmark-dev zlib1g-dev \
-  libsystemd-dev systemd dpkg-dev file
+  libsystemd-dev systemd dpkg-dev file python3
 # make install: where `cmake --install` puts the tree (the unit, rules and config with it).
 PREFIX ?= /usr/local
 
