@@ -3,6 +3,7 @@
 // Dietmayer clustering, split-and-merge, runs of short non-collinear pieces marked curved,
 // LMedS lines with a least-squares refit, cubic B-splines with the paper's LMedS correction,
 // end kinds. Pure and allocation-free per scan: all workspaces are allocated by the constructor.
+// Each step is a file of its own: extractor_internal.hpp lists them.
 #include <cstdint>
 #include <memory>
 

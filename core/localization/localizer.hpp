@@ -18,6 +18,7 @@
 //   6. map update at the corrected pose: unmatched features added, matched ones refined and
 //      extended, overlapping duplicates merged, features seen once and seen through later pruned.
 // Everything is allocated at construction; process() does not allocate, lock, log or throw.
+// Each step is a file of its own: localizer_internal.hpp lists them.
 #include <Eigen/Core>
 #include <array>
 #include <cstdint>
@@ -238,9 +239,14 @@ class Localizer {
   struct Observation;
   struct Workspace;
 
+  // The steps live in one file each (localizer_internal.hpp lists them).
   /// process() with the laser's motion over the sweep (identity: none).
   LocalizationResult process_swept(const LaserScan& scan, const Pose2& T_odom_base, const Pose2& sweep);
   LocalizationResult run(const FeatureSet& fs, const Pose2& T_odom_base, const Pose2* known_pose);
+  /// The first scan's pose (or a known pose) taken as it is, with the observations placed there.
+  void adopt_pose(const FeatureSet& fs, const Pose2& T_odom_base, const Pose2* known_pose, LocalizationResult& r);
+  /// Prediction, association and pose solve; the solved pose or the prediction taken.
+  void localize(const FeatureSet& fs, const Pose2& T_odom_base, LocalizationResult& r);
   void predict(const Pose2& T_odom_base, Pose2& T_pred, Eigen::Matrix3d& P_pred) const;
   /// Motion-noise covariance of an odometry increment (x, y, th).
   Eigen::Matrix3d motion_noise(const Pose2& d) const;
@@ -265,8 +271,20 @@ class Localizer {
   /// points of the last solve.
   int reassociate(const FeatureSet& fs, Pose2 seed, int matched, Pose2& T_est, Eigen::Matrix3d& H, double& rms,
                   int& degenerate);
+  /// A large heading correction solved again with the prediction's heading locked; the
+  /// hypothesis with the smaller correction wins unless it loses support. Returns the matched points.
+  int recheck_heading(const FeatureSet& fs, const Pose2& T_pred, int matched_points, Pose2& T_est,
+                      Eigen::Matrix3d& H, double& rms, int& degenerate);
   /// A solved pose is taken: enough points, not wholly degenerate, correction within bounds.
   bool acceptable(int matched, int degenerate, const Pose2& seed, const Pose2& T_est) const;
+  /// The accepted pose's covariance (x, y, th) from the last solve's information.
+  Eigen::Matrix3d posterior_covariance(const Eigen::Matrix3d& P_pred) const;
+  /// Observed features with points in the last solve.
+  int matched_observations() const;
+  double scan_quality(const FeatureSet& fs, int matched_points, double rms, int degenerate) const;
+  double fallback_quality() const;
+  /// The odometry's systematic errors learnt from an accepted, well-constrained scan.
+  void learn_odometry(const Pose2& T_odom_base, const Pose2& T_est, const Eigen::Matrix3d& H, int degenerate);
   void update_map(const FeatureSet& fs, const Pose2& T_map_base, LocalizationResult& r);
   void check_contradictions(const FeatureSet& fs, const Pose2& T_map_base, LocalizationResult& r);
   void merge_around(int slot, LocalizationResult& r);
