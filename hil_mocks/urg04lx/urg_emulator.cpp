@@ -431,6 +431,9 @@ UrgTruthScan UrgEmulator::measure(std::uint64_t k, int start, int end, int clust
   const int n = end - start + 1;
   std::vector<std::uint32_t> raw(static_cast<std::size_t>(n));
   std::vector<double> truth(static_cast<std::size_t>(n), 0.0);
+  // A real end face is several beams wide (a wall is 10 cm or more thick), so the sensor's
+  // rule against lone valid steps must not erase the one beam a zero-thickness end gives here.
+  std::vector<std::uint8_t> end_face(static_cast<std::size_t>(n), 0);
   const double max_cast_m = kDmaxMm * 1e-3 * 1.2;
   for (int i = 0; i < n; ++i) {
     const int step = start + i;
@@ -449,9 +452,12 @@ UrgTruthScan UrgEmulator::measure(std::uint64_t k, int start, int end, int clust
       continue;
     }
     truth[i] = hit->range_m;
-    if (hit->incidence_rad > config_.grazing_incidence_rad && !near_wall_end(*hit, T_world_laser.translation(), angle)) {
-      raw[i] = kCodeOthers;
-      continue;
+    if (hit->incidence_rad > config_.grazing_incidence_rad) {
+      if (!near_wall_end(*hit, T_world_laser.translation(), angle)) {
+        raw[i] = kCodeOthers;
+        continue;
+      }
+      end_face[static_cast<std::size_t>(i)] = 1;
     }
     const double measured_m =
         hit->range_m * (1.0 + (config_.noise_enabled ? config_.noise_sd_fraction * z : 0.0));
@@ -463,7 +469,8 @@ UrgTruthScan UrgEmulator::measure(std::uint64_t k, int start, int end, int clust
   // A valid step between two error steps is reported as code 7.
   std::vector<std::uint32_t> marked = raw;
   for (int i = 1; i + 1 < n; ++i)
-    if (raw[i] >= kDminMm && raw[i - 1] < kDminMm && raw[i + 1] < kDminMm) marked[i] = kCodeNeighbours;
+    if (raw[i] >= kDminMm && raw[i - 1] < kDminMm && raw[i + 1] < kDminMm && !end_face[static_cast<std::size_t>(i)])
+      marked[i] = kCodeNeighbours;
   for (int g = 0; g < n; g += cluster) {
     std::uint32_t best = 0;
     double best_truth = 0.0;

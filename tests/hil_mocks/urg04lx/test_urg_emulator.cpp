@@ -322,6 +322,30 @@ TEST_CASE("no return gives 0 and grazing beams give error codes 6 or 7", "[hil]"
   CHECK(v[384 + 256 - 44] == 300u);  // straight left: 0.3 m
 }
 
+TEST_CASE("a wall's end seen nearly end on: its one beam is measured, not erased as a lone step", "[hil]") {
+  // A thin wall 8 cm to the left of the beam straight ahead, from 0.80 m on. Step 384 + 16
+  // (5.625 deg) meets it 1.2 cm from its end at 84 deg of incidence: a grazing beam, but the
+  // wall's end face, which a real wall (10 cm or more thick) shows as several beams. Its
+  // neighbours graze the wall (step 15) or pass its end (step 17), so the sensor's rule against
+  // a valid step between two errors (code 7) would erase the only return of that wall.
+  const hil::World w = hil::World::load_string(
+      R"({"format": "splam-world/1", "name": "end-on", "start": {"x": 0, "y": 0, "theta": 0},
+          "walls": [{"type": "polyline", "points": [[-50,-50],[50,-50],[50,50],[-50,50]], "closed": true},
+                    {"type": "segment", "from": [0.80, 0.08], "to": [40, 0.08]}]})",
+      "end-on");
+  UrgEmulatorConfig c = quiet_config();
+  c.boot_in_scip11 = false;
+  UrgEmulator e(c, &w, nullptr, 0);
+  ask(e, "MD0044072501001", 0);
+  e.step(500 * kMs);
+  REQUIRE(e.truth().size() == 1u);
+  const auto& v = e.truth().front().values;
+  const auto at = [&](int step) { return v[static_cast<std::size_t>(step - 44)]; };
+  CHECK(at(384 + 15) == 6u);                    // grazing the wall 6.6 cm from its end
+  CHECK(at(384 + 17) == 0u);                    // past the end: nothing within range
+  CHECK(at(384 + 16) == Approx(816).margin(2));  // the end face: sqrt(0.812^2 + 0.08^2) m
+}
+
 TEST_CASE("the timestamp counter can start near the 24-bit wrap", "[hil]") {
   UrgEmulatorConfig c = quiet_config();
   c.boot_in_scip11 = false;
