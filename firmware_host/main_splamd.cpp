@@ -131,6 +131,34 @@ int main(int argc, char** argv) {
       } else if (k == "--urg-timer-start") {
         if (!parse_number(value().c_str(), x) || x < 0 || x >= 16777216.0) return usage_error("--urg-timer-start needs ms in [0, 2^24)");
         o.urg_timer_start_ms = static_cast<std::uint32_t>(x);
+      } else if (k == "--sim-event") {
+        // T:battery=V or T:motors-button (what happens to the simulated robot at T seconds)
+        const std::string v = value();
+        const auto colon = v.find(':');
+        splam::hil::sim::SimEvent e;
+        if (colon == std::string::npos || !parse_number(v.substr(0, colon).c_str(), e.t_s) || e.t_s < 0)
+          return usage_error("--sim-event needs T:battery=VOLTS or T:motors-button, got '" + v + "'");
+        const std::string what = v.substr(colon + 1);
+        if (what == "motors-button") {
+          e.kind = splam::hil::sim::SimEvent::Kind::kMotorsButton;
+        } else if (what.rfind("battery=", 0) == 0 && parse_number(what.substr(8).c_str(), e.value) && e.value > 0) {
+          e.kind = splam::hil::sim::SimEvent::Kind::kBatteryVolts;
+        } else {
+          return usage_error("--sim-event: unknown event '" + what + "' (battery=VOLTS, motors-button)");
+        }
+        o.sim_events.push_back(e);
+      } else if (k == "--stall") {
+        // THREAD:AT:FOR, a test hook: the thread does nothing for FOR seconds from AT
+        const std::string v = value();
+        const auto c1 = v.find(':'), c2 = v.find(':', c1 == std::string::npos ? c1 : c1 + 1);
+        daemon::DaemonOptions::Stall st;
+        if (c1 == std::string::npos || c2 == std::string::npos || !parse_number(v.substr(c1 + 1, c2 - c1 - 1).c_str(), st.at_s) ||
+            !parse_number(v.substr(c2 + 1).c_str(), st.for_s) || st.at_s < 0 || st.for_s <= 0)
+          return usage_error("--stall needs THREAD:AT_S:FOR_S, got '" + v + "'");
+        st.thread = v.substr(0, c1);
+        if (st.thread != "control" && st.thread != "localization")
+          return usage_error("--stall: the thread is control or localization, got '" + st.thread + "'");
+        o.stalls.push_back(st);
       } else {
         return usage_error("unknown argument '" + k + "'");
       }
@@ -139,8 +167,8 @@ int main(int argc, char** argv) {
     return usage_error(e.what());
   }
   if (o.mode != daemon::Mode::kLive && o.out_dir.empty()) return usage_error("--sim and --replay need --out DIR");
-  if (o.mode != daemon::Mode::kSim && (!o.world.empty() || o.urg_timer_start_ms != 0))
-    return usage_error("--world and --urg-timer-start are for --sim");
+  if (o.mode != daemon::Mode::kSim && (!o.world.empty() || o.urg_timer_start_ms != 0 || !o.sim_events.empty()))
+    return usage_error("--world, --urg-timer-start and --sim-event are for --sim");
   if (o.mode == daemon::Mode::kReplay && !o.config_file.empty())
     return usage_error("--replay runs with the recording's own config; --config does not apply");
   try {

@@ -42,6 +42,7 @@ struct PlannerParams {
                                      // the next direction) makes the farther side a frontier; 0: off
   double covered_tolerance_m = 0.10; // a point this far inside another LSR counts as covered
   int capacity = 4000;               // nodes; when full the tree stops growing and says so
+  double return_home_battery_v = 11.5;  // the daemon sends the robot to the root below this (SIP); 0: never
   int candidates_per_step = 6;       // valid candidates drawn and scored before one is chosen
   double shortcut_tolerance_m = 0.2; // a straight leg skipping tree nodes stays this far inside the LSRs
 

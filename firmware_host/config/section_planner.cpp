@@ -36,6 +36,7 @@ void read_section(TableReader& t, core::PlannerParams& p) {
   t.get("jump_free_m", p.jump_free_m, 0.0, 30.0);
   t.get("covered_tolerance_m", p.covered_tolerance_m, 0.0, 5.0);
   t.get("capacity", p.capacity, 2, 10'000'000);
+  t.get("return_home_battery_v", p.return_home_battery_v, 0.0, 60.0);
   t.get("candidates_per_step", p.candidates_per_step, 1, 1000);
   t.get("shortcut_tolerance_m", p.shortcut_tolerance_m, 0.0, 5.0);
   t.get("localization_aware", p.localization_aware);

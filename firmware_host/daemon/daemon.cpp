@@ -60,11 +60,16 @@ void on_signal(int s) { g_signal = s; }
 constexpr TimeNs kArcosPeriodNs = 50 * rt::kNsPerMs;
 constexpr TimeNs kControlPeriodNs = 50 * rt::kNsPerMs;
 constexpr TimeNs kSupervisorPeriodNs = 100 * rt::kNsPerMs;
+// The control thread's deadline as the ARCOS thread sees it: no command for three of its periods
+// (and a SIP's worth more) and the robot is stopped, whatever the last command said.
+constexpr TimeNs kCommandDeadlineNs = 3 * kControlPeriodNs + 50 * rt::kNsPerMs;
+// The localization thread's: scans come in but no pose goes out for this long (normal: a scan
+// period plus at most the 250 ms wait for its odometry).
+constexpr TimeNs kLocalizationDeadlineNs = 500 * rt::kNsPerMs;
 constexpr TimeNs kIoPeriodNs = 100 * rt::kNsPerMs;
 constexpr TimeNs kPlannerIdleNs = 200 * rt::kNsPerMs;
 constexpr double kBlockedGiveUp_s = 6.0;       // a goal braked for this long is given up
 constexpr double kOdomExtrapolateMax_s = 0.3;  // beyond the last SIP, at its speed, at most this
-constexpr double kLowBatteryV = 11.5;
 constexpr TimeNs kOdomWaitMaxNs = 250 * rt::kNsPerMs;  // a SIP every 100 ms plus its time on the wire
 constexpr std::size_t kLatencyCapacity = 1 << 21;
 
@@ -196,6 +201,11 @@ class Daemon {
   std::atomic<std::uint64_t> scans_done_{0};
   std::atomic<TimeNs> last_scan_ns_{0};
   std::atomic<std::uint64_t> stale_commands_{0}, dropped_scans_{0}, odom_extrapolated_{0};
+  std::atomic<std::uint64_t> scans_in_{0};  // scans the scip thread read
+  std::atomic<bool> low_battery_return_{false};
+  std::atomic<std::uint64_t> control_deadline_misses_{0}, localization_deadline_misses_{0};
+  std::vector<std::uint8_t> stalls_done_;  // one byte a stall, each touched by its own thread only
+  void stall_if_due(const char* thread);
   std::atomic<std::uint64_t> allocations_{0};
   std::atomic<int> features_{0};
   std::uint64_t max_scans_ = 0;  // replay: the recorded run's scan count
@@ -289,6 +299,8 @@ void Daemon::arcos_thread() {
   const TimeNs stale_ns = static_cast<TimeNs>(cfg_.control.pose_timeout_s * 1e9);
   TimeNs next = domain_->now_ns();
   std::uint64_t seen_cmd = 0, last_sip = 0;
+  TimeNs last_cmd_ns = -1;
+  bool control_late = false;
   bool counting = false;
   std::uint64_t a0 = 0;
   bool was_enabled = false;
@@ -314,6 +326,16 @@ void Daemon::arcos_thread() {
       if (stale) stale_commands_.fetch_add(1, std::memory_order_relaxed);
       const bool hold = stale || paused_.load() || held_by_robot_.load();
       client.set_velocity(hold ? 0.0 : c.v_mps, hold ? 0.0 : c.w_radps, now);
+      last_cmd_ns = now;
+      if (control_late) event("control: commands again");
+      control_late = false;
+    } else if (last_cmd_ns >= 0 && !control_late && now - last_cmd_ns > kCommandDeadlineNs) {
+      // The control thread missed its deadline: the robot must not drive on its last command.
+      control_late = true;
+      control_deadline_misses_.fetch_add(1, std::memory_order_relaxed);
+      client.set_velocity(0.0, 0.0, now);
+      event("control: no command for %lld ms (deadline missed): robot stopped",
+            static_cast<long long>((now - last_cmd_ns) / rt::kNsPerMs));
     }
     client.step(now);
     if (e2e_arrival != 0) {
@@ -404,6 +426,7 @@ void Daemon::scip_thread() {
     const drivers::scip::ReadResult r = client.read(&msg->scan, 100);
     if (r == drivers::scip::ReadResult::kScan) {
       msg->arrival_mono_ns = rt::monotonic_now_ns();
+      scans_in_.fetch_add(1, std::memory_order_relaxed);
       // Its obstacles to the safety checks at once (the end-to-end path), before localizing.
       const core::LaserScan& sc = msg->scan;
       std::uint32_t n = 0;
@@ -481,6 +504,7 @@ void Daemon::localization_thread() {
   PoseMsg pose;
   bool first = true;
   while (!shutting_down()) {
+    stall_if_due("localization");
     // The planner may still be working on the localizer and the last scan.
     if (plan_done_.load(std::memory_order_acquire) != plan_go_.load(std::memory_order_acquire)) {
       if (domain_->wait(rt::WaitSpec{domain_->now_ns() + rt::kNsPerS, -1, -1, kEvPlanDone}, &seen_done) ==
@@ -562,6 +586,18 @@ void Daemon::localization_thread() {
 
 // --- control -------------------------------------------------------------------------------------
 
+void Daemon::stall_if_due(const char* thread) {
+  if (opt_.stalls.empty()) return;
+  const TimeNs now = domain_->now_ns();
+  for (std::size_t i = 0; i < opt_.stalls.size(); ++i) {
+    const DaemonOptions::Stall& st = opt_.stalls[i];
+    if (stalls_done_[i] || st.thread != thread || now - t0_ns_ < static_cast<TimeNs>(st.at_s * 1e9)) continue;
+    stalls_done_[i] = 1;
+    event("test hook: the %s thread stalls for %.1f s", thread, st.for_s);
+    domain_->sleep_until(now + static_cast<TimeNs>(st.for_s * 1e9));
+  }
+}
+
 void Daemon::control_thread() {
   domain_->enter(kSlotControl, "control");
   core::Controller ctl(cfg_.control);
@@ -584,6 +620,7 @@ void Daemon::control_thread() {
   while (!shutting_down()) {
     const rt::WakeReason why = domain_->wait(rt::WaitSpec{next_tick, -1, -1, kEvPose}, &seen_pose);
     if (why == rt::WakeReason::kStopping) break;
+    stall_if_due("control");
     const TimeNs now = domain_->now_ns();
     const std::uint64_t a0 = rt::thread_allocations();
     // One control step per localized pose (every one, not only the latest), then the tick's.
@@ -721,8 +758,10 @@ void Daemon::planner_thread() {
       srt_->on_goal_result(gr.reached, gr.T_map_base);
     }
     RobotMsg robot;
-    if (robot_box_.read_latest(robot) && robot.battery_v > 0.0 && robot.battery_v < kLowBatteryV && !low_battery_seen) {
+    if (robot_box_.read_latest(robot) && robot.battery_v > 0.0 &&
+        robot.battery_v < cfg_.planner.return_home_battery_v && !low_battery_seen) {
       low_battery_seen = true;
+      low_battery_return_.store(true);
       event("battery low (%.1f V): returning to the root", robot.battery_v);
       srt_->go_home();
     }
@@ -809,6 +848,9 @@ void Daemon::supervisor_thread() {
   TimeNs scans_stalled_since = -1;
   bool laser_silence_reported = false;
   bool rt_reported = false;
+  std::uint64_t loc_progress_seen = 0, scans_in_seen = 0;
+  TimeNs loc_progress_ns = -1;
+  bool loc_late = false;
   while (!shutting_down()) {
     next += kSupervisorPeriodNs;
     if (domain_->sleep_until(next) == rt::WakeReason::kStopping) break;
@@ -830,14 +872,29 @@ void Daemon::supervisor_thread() {
     const bool have_rm = robot_box_.read_latest(rm);
     if (opt_.mode != Mode::kLive && have_pm && pm.finished && have_rm && std::abs(rm.v_mps) < 1e-3 &&
         std::abs(rm.w_radps) < 1e-3) {
-      begin_shutdown(pm.complete ? "exploration complete, back at the root"
-                                 : "the explorer stopped where it was (goals given up), the robot at rest");
+      begin_shutdown(low_battery_return_.load() ? "battery low, back at the root"
+                     : pm.complete              ? "exploration complete, back at the root"
+                                                : "the explorer stopped where it was (goals given up), the robot at rest");
       break;
     }
     if (feeder_ && feeder_->finished() && scans_done_.load() == scans_seen) {
       begin_shutdown("end of the recording");
       break;
     }
+    // Deadlines: scans come in but no pose goes out (the controller stops on the stale pose).
+    const std::uint64_t scans_in = scans_in_.load();
+    if (scans_done_.load() != loc_progress_seen) {
+      loc_progress_seen = scans_done_.load();
+      loc_progress_ns = now;
+      if (loc_late) event("localization: poses again");
+      loc_late = false;
+    } else if (scans_in != scans_in_seen && loc_progress_ns >= 0 && !loc_late && now - loc_progress_ns > kLocalizationDeadlineNs) {
+      loc_late = true;
+      localization_deadline_misses_.fetch_add(1, std::memory_order_relaxed);
+      event("localization: no pose for %lld ms while scans arrive (deadline missed)",
+            static_cast<long long>((now - loc_progress_ns) / rt::kNsPerMs));
+    }
+    scans_in_seen = scans_in;
     // Health: scans that stop coming while the laser should stream.
     const std::uint64_t scans = scans_done_.load();
     if (scans != scans_seen) {
@@ -1085,6 +1142,8 @@ void Daemon::write_outputs(bool final_pass) {
   sm.extra["loop_closures"] = final_pass ? graph_->loop_edges() : 0;
   sm.extra["false_loop_closures"] = 0;
   sm.extra["stale_commands"] = stale_commands_.load();
+  sm.extra["deadline_misses"] = {{"control", control_deadline_misses_.load()},
+                                 {"localization", localization_deadline_misses_.load()}};
   sm.extra["odometry_extrapolated_scans"] = odom_extrapolated_.load();
   std::vector<double> waits;
   for (const TrajMsg& t : traj_) waits.push_back(t.odom_wait_ms);
@@ -1155,6 +1214,7 @@ int Daemon::prepare() {
     dc.odometry = cfg_.sim.odometry;
     dc.baud = cfg_.serial.arcos.baud;
     dc.urg_timer_start_ms = opt_.urg_timer_start_ms;
+    dc.events = opt_.sim_events;
     devices_ = std::make_unique<hil::sim::SimDevices>(*world_, dc, *domain_);
     if (!devices_->open(&err)) {
       std::fprintf(stderr, "splamd: the simulated robot: %s\n", err.c_str());
@@ -1242,6 +1302,7 @@ int Daemon::run() {
   } else if (feeder_) {
     devices = std::thread([this] { feeder_->run(kSlotDevices); });
   }
+  stalls_done_.assign(opt_.stalls.size(), 0);
   start_thread(arcos, kSlotArcos, &Daemon::arcos_thread);
   start_thread(scip, kSlotScip, &Daemon::scip_thread);
   start_thread(loc, kSlotLocalization, &Daemon::localization_thread);

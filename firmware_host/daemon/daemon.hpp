@@ -14,6 +14,9 @@
 #include <cstdint>
 #include <filesystem>
 #include <string>
+#include <vector>
+
+#include "hil_mocks/sim/sim_devices.hpp"
 
 namespace splam::host::daemon {
 
@@ -32,6 +35,12 @@ struct DaemonOptions {
   std::string replay_file;            // --replay
   std::string ctl_socket;             // empty: the default place
   bool quiet = false;                 // no status line
+  std::vector<hil::sim::SimEvent> sim_events;  // --sim-event: the simulated robot's battery, its button
+  struct Stall {                      // --stall (a test hook): a thread does nothing for a while
+    std::string thread;               // "control" or "localization"
+    double at_s = 0.0, for_s = 0.0;
+  };
+  std::vector<Stall> stalls;
 };
 
 /// Runs the daemon to its end; returns the exit code (firmware_host/common/exit_codes.hpp).

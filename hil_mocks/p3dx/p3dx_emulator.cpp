@@ -75,6 +75,16 @@ void P3dxEmulator::set_true_pose(const core::Pose2& p) {
   truth_ = p;
 }
 
+void P3dxEmulator::set_battery_v(double v) {
+  std::lock_guard lock(mu_);
+  params_.battery_v = v;
+}
+
+void P3dxEmulator::press_motors_button() {
+  std::lock_guard lock(mu_);
+  motors_enabled_ = false;
+}
+
 P3dxTelemetry P3dxEmulator::telemetry() const {
   std::lock_guard lock(mu_);
   P3dxTelemetry t;

@@ -100,6 +100,10 @@ class P3dxEmulator {
   const P3dxParams& params() const { return params_; }
   /// Places the robot (simulator set-up, kidnapping); odometry is untouched.
   void set_true_pose(const core::Pose2& p);
+  /// The battery's voltage from now on (the SIP's battery field).
+  void set_battery_v(double v);
+  /// The robot's own motors button: the motors are disabled until a client enables them again.
+  void press_motors_button();
   /// Power cycle of the controller: session closed, counters and odometry reset to 0.
   void reset_controller();
 

@@ -109,6 +109,14 @@ void SimDevices::step_to(rt::TimeNs t_ns) {
   robot_.step(t_ns);
   queue_p3dx_output(t_ns);
   robot_now_ns_ = t_ns;
+  event_done_.resize(config_.events.size(), false);
+  for (std::size_t i = 0; i < config_.events.size(); ++i) {
+    const SimEvent& e = config_.events[i];
+    if (event_done_[i] || t_ns - t0_ns_ < static_cast<rt::TimeNs>(e.t_s * 1e9)) continue;
+    event_done_[i] = true;
+    if (e.kind == SimEvent::Kind::kBatteryVolts) robot_.set_battery_v(e.value);
+    else robot_.press_motors_button();
+  }
   // The host's bytes, stamped now (the host-to-robot line's time is not modelled).
   for (;;) {
     const drivers::IoResult r = arcos_pty_.read_master(buf, 0);

@@ -26,6 +26,15 @@
 
 namespace splam::hil::sim {
 
+/// Something that happens to the simulated robot at a simulated time (tests of the daemon's
+/// reactions): its battery runs down, someone presses its motors button.
+struct SimEvent {
+  enum class Kind : std::uint8_t { kBatteryVolts, kMotorsButton };
+  double t_s = 0.0;  // from the start of the run
+  Kind kind = Kind::kBatteryVolts;
+  double value = 0.0;
+};
+
 struct SimDevicesConfig {
   std::string link_dir;                  // <link_dir>/p3dx and <link_dir>/urg point at the ptys
   std::uint32_t seed = 1;
@@ -35,6 +44,7 @@ struct SimDevicesConfig {
   std::uint32_t urg_timer_start_ms = 0;  // --urg-timer-start (the 24-bit wrap)
   bool urg_noise = true;
   rt::TimeNs tick_ns = 10 * rt::kNsPerMs;  // pose-history step (the P3DX integrates at 5 ms inside)
+  std::vector<SimEvent> events;          // in any order
 };
 
 /// P3DX wheel and wheelbase errors that give the odometry error of [sim.odometry] (its systematic
@@ -109,6 +119,7 @@ class SimDevices {
   std::deque<WireFrame> wire_;
   rt::TimeNs wire_free_ns_ = 0;
   rt::TimeNs robot_now_ns_ = 0;
+  std::vector<bool> event_done_;
   std::vector<std::uint8_t> out_buf_;
 
   mutable std::mutex mu_;  // the truth below

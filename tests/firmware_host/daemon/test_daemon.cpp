@@ -236,6 +236,73 @@ TEST_CASE("splamd ctl: pause stops the robot, resume goes on") {
   fs::remove_all(d);
 }
 
+TEST_CASE("splamd --sim: a stalled control thread: the ARCOS thread stops the robot at its deadline") {
+  // Corridors seed 1 drives at 0.49 m/s from 7.3 s to 10 s; the control thread does nothing from 8 s.
+  const fs::path d = fresh_dir("stall-control");
+  REQUIRE(run({"--sim", "--quiet", "--duration", "10.5", "--stall", "control:8:5", "--out", (d / "out").string()},
+              d / "log") == 0);
+  const nlohmann::json s = summary(d / "out");
+  const nlohmann::json r = nlohmann::json::parse(slurp(d / "out" / "sim_robot.json"));
+  INFO(r.dump() << s["deadline_misses"].dump());
+  CHECK(s["deadline_misses"]["control"].get<int>() == 1);
+  CHECK(slurp(d / "out" / "events.log").find("control: no command for") != std::string::npos);
+  // At rest within the deadline (0.2 s and one 50 ms cycle), the braking time (0.5 m/s at the
+  // 0.8 m/s^2 set on the robot: 0.63 s) and 0.1 s; without the deadline it drives on to 10.5 s.
+  CHECK(r["stopped_at_s"].get<double>() >= 8.0);
+  CHECK(r["stopped_at_s"].get<double>() <= 8.0 + 0.25 + 0.63 + 0.1);
+  CHECK(r["last_motion_s"].get<double>() < 9.0);
+  fs::remove_all(d);
+}
+
+TEST_CASE("splamd --sim: a stalled localization thread: reported, and the robot stops on its stale pose") {
+  const fs::path d = fresh_dir("stall-loc");
+  REQUIRE(run({"--sim", "--quiet", "--duration", "10.5", "--stall", "localization:8:5", "--out", (d / "out").string()},
+              d / "log") == 0);
+  const nlohmann::json s = summary(d / "out");
+  const nlohmann::json r = nlohmann::json::parse(slurp(d / "out" / "sim_robot.json"));
+  INFO(r.dump() << s["deadline_misses"].dump());
+  CHECK(s["deadline_misses"]["localization"].get<int>() == 1);
+  CHECK(slurp(d / "out" / "events.log").find("localization: no pose for") != std::string::npos);
+  // The pose is stale after pose_timeout_s (0.5 s), then the braking time and 0.2 s.
+  CHECK(r["stopped_at_s"].get<double>() <= 8.0 + 0.5 + 0.63 + 0.2);
+  CHECK(r["last_motion_s"].get<double>() < 9.5);
+  fs::remove_all(d);
+}
+
+TEST_CASE("splamd --sim: a low battery sends the robot back to the root, where it stops") {
+  const fs::path d = fresh_dir("battery");
+  REQUIRE(run({"--sim", "--quiet", "--duration", "300", "--sim-event", "20:battery=11.0", "--out", (d / "out").string()},
+              d / "log") == 0);
+  const nlohmann::json s = summary(d / "out");
+  INFO(s.dump(1));
+  const std::string events = slurp(d / "out" / "events.log");
+  CHECK(events.find("battery low (11.0 V): returning to the root") != std::string::npos);
+  CHECK(s["ended_by"] == "battery low, back at the root");
+  CHECK(s["duration_s"].get<double>() < 300.0);
+  // The true pose at the end: corridors' start is (3, 6).
+  std::istringstream in(slurp(d / "out" / "trajectory.csv"));
+  std::string line, last;
+  while (std::getline(in, line)) last = line;
+  std::vector<double> f;
+  std::istringstream ls(last);
+  for (std::string x; std::getline(ls, x, ',');) f.push_back(std::stod(x));
+  REQUIRE(f.size() >= 9);
+  CHECK(std::hypot(f[7] - 3.0, f[8] - 6.0) < 0.2);
+  fs::remove_all(d);
+}
+
+TEST_CASE("splamd --sim: the robot's own motors button holds it; the daemon never re-enables the motors") {
+  const fs::path d = fresh_dir("button");
+  REQUIRE(run({"--sim", "--quiet", "--duration", "40", "--sim-event", "20:motors-button", "--out", (d / "out").string()},
+              d / "log") == 0);
+  const nlohmann::json r = nlohmann::json::parse(slurp(d / "out" / "sim_robot.json"));
+  INFO(r.dump());
+  CHECK(slurp(d / "out" / "events.log").find("motors were disabled on the robot") != std::string::npos);
+  CHECK(r["last_motion_s"].get<double>() <= 20.1);
+  CHECK_FALSE(r["motors_enabled_at_end"].get<bool>());
+  fs::remove_all(d);
+}
+
 TEST_CASE("splamd: bad input gets the exit code of the README's table and a message naming it") {
   const fs::path d = fresh_dir("bad");
   CHECK(run({"--frobnicate"}, d / "usage.log") == 64);
