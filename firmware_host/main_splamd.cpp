@@ -22,10 +22,12 @@ using namespace splam::host;
 constexpr const char* kUsage =
     "usage: splamd [--config FILE] [--out DIR] [--record FILE]            the real robot\n"
     "       splamd --sim [--world FILE|NAME] [--seed N] [--speed X] [--duration S]\n"
-    "              [--urg-timer-start MS] [--config FILE] [--record FILE] --out DIR\n"
+    "              [--urg-timer-start MS] [--sim-event T:battery=V|T:motors-button]\n"
+    "              [--config FILE] [--record FILE] --out DIR\n"
     "       splamd --replay FILE --out DIR\n"
     "       splamd --check-config FILE | --list-devices | --version | --help\n"
     "       splamd ctl [--socket PATH] status|pause|resume|stop|home|goto X,Y[,TH]\n"
+    "test hook: --stall control|localization:AT_S:FOR_S (the thread does nothing for a while)\n"
     "exit codes: 0 ok, 64 usage, 65 data, 69 device, 70 internal, 78 config\n";
 
 int usage_error(const std::string& why) {
