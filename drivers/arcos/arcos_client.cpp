@@ -1,6 +1,7 @@
 #include "drivers/arcos/arcos_client.hpp"
 
 #include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <numbers>
 
@@ -11,15 +12,42 @@ constexpr TimeNs kMs = 1'000'000;
 constexpr double kDegToRad = std::numbers::pi / 180.0;
 }  // namespace
 
+std::optional<std::string_view> p3dx_family_base(std::string_view subclass) {
+  // ARIA picks a parameter file per subclass; the P3DX's come as the base ("p3dx": the old
+  // DistConvFactor 0.485, "p3dx-sh": ARCOS, 1.0) plus accessory suffixes ("p3dx-sh-lms1xx",
+  // AMRISim's default P3DX model, "p3dx-sh-lms200", ...) that change the accessories, not the base.
+  // Robot names are compared case-insensitively ("P3DX-SH" has been seen in configs).
+  std::string lower(subclass.size(), '\0');
+  std::transform(subclass.begin(), subclass.end(), lower.begin(),
+                 [](char c) { return static_cast<char>(std::tolower(static_cast<unsigned char>(c))); });
+  auto suffix_ok = [](std::string_view rest) {
+    // Empty, or "-" and then one or more "-"-separated words of letters and digits.
+    if (rest.empty()) return true;
+    if (rest.front() != '-') return false;
+    bool word = false;
+    for (char c : rest.substr(1)) {
+      if (c == '-') {
+        if (!word) return false;
+        word = false;
+      } else if (std::isalnum(static_cast<unsigned char>(c))) {
+        word = true;
+      } else {
+        return false;
+      }
+    }
+    return word;
+  };
+  const std::string_view l = lower;
+  if (l.substr(0, 7) == "p3dx-sh" && suffix_ok(l.substr(7))) return std::string_view("p3dx-sh");
+  if (l.substr(0, 4) == "p3dx" && suffix_ok(l.substr(4))) return std::string_view("p3dx");
+  return std::nullopt;
+}
+
 bool factors_for_subclass(std::string_view subclass, ConvFactors& out) {
+  const auto base = p3dx_family_base(subclass);
+  if (!base) return false;
   ConvFactors f;
-  if (subclass == "p3dx") {
-    f.dist_conv_mm = 0.485;
-  } else if (subclass == "p3dx-sh") {
-    f.dist_conv_mm = 1.0;
-  } else {
-    return false;
-  }
+  f.dist_conv_mm = *base == "p3dx" ? 0.485 : 1.0;
   out = f;
   return true;
 }
@@ -56,7 +84,8 @@ std::string ArcosParams::validate() const {
   if (!baud_to_speed(baud)) return bad("baud", std::to_string(baud), "not a termios baud rate");
   ConvFactors f;
   if (!subclass.empty() && !factors_for_subclass(subclass, f)) {
-    return bad("subclass", "\"" + subclass + "\"", "unknown (p3dx or p3dx-sh)");
+    return bad("subclass", "\"" + subclass + "\"",
+               "not a P3DX (p3dx or p3dx-sh, any case, with accessory suffixes such as p3dx-sh-lms1xx)");
   }
   if (dist_conv_mm < 0.0 || dist_conv_mm > 10.0) return bad("dist_conv_mm", std::to_string(dist_conv_mm), "must be 0 (subclass) or in (0, 10]");
   if (angle_conv_rad < 0.0 || angle_conv_rad > 0.1) return bad("angle_conv_rad", std::to_string(angle_conv_rad), "must be 0 (subclass) or in (0, 0.1]");
@@ -97,6 +126,7 @@ ArcosStatus ArcosClient::configure(const ArcosParams& params, std::string* error
 ArcosStatus ArcosClient::activate(TimeNs now_ns, std::string* error) {
   if (state_ != ClientState::kInactive) return ArcosStatus::kBadState;
   state_ = ClientState::kConnecting;
+  last_error_.clear();
   reconnecting_ = false;
   have_first_sip_ = false;
   session_offset_ = {};
@@ -337,6 +367,9 @@ void ArcosClient::on_handshake_packet(const Packet& p, TimeNs now_ns) {
   const std::string& sub = params_.subclass.empty() ? identity_.subclass : params_.subclass;
   if (!factors_for_subclass(sub, factors_)) {
     events_ |= kEventUnknownSubclass;
+    last_error_ = "the robot answers \"" + identity_.name + "\", class \"" + identity_.robot_class +
+                  "\", subclass \"" + identity_.subclass +
+                  "\": not a P3DX (p3dx or p3dx-sh, with accessory suffixes such as p3dx-sh-lms1xx); refused";
     send_cmd(Cmd::kClose);
     port_.close();
     state_ = ClientState::kInactive;  // a configuration problem: retrying will not help

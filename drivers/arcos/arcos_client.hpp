@@ -42,7 +42,12 @@ struct ConvFactors {
   double diff_conv = 0.0056;        // (R - L) / 2 * diff_conv = rad/s
   double vel2_divisor_mmps = 20.0;
 };
-/// Factors for "p3dx" (DistConvFactor 0.485) or "p3dx-sh" (1.0); false for an unknown subclass.
+/// The P3DX family: "p3dx" or "p3dx-sh" for a subclass that is one of them, in any case, with or
+/// without accessory suffixes ("p3dx-sh-lms1xx", AMRISim's default P3DX; "p3dx-sh-lms200");
+/// nullopt for any other robot ("p3at", "peoplebot", "box").
+std::optional<std::string_view> p3dx_family_base(std::string_view subclass);
+/// Factors of the subclass's base: "p3dx" (DistConvFactor 0.485) or "p3dx-sh" (1.0); false for
+/// a robot that is not a P3DX.
 bool factors_for_subclass(std::string_view subclass, ConvFactors& out);
 
 enum class ClientState : std::uint8_t { kUnconfigured, kInactive, kConnecting, kActive, kLinkLost };
@@ -122,6 +127,8 @@ class ArcosClient {
   const ConvFactors& factors() const { return factors_; }
   const SyncReply& identity() const { return identity_; }
   const std::optional<ConfigPacket>& config_packet() const { return config_; }
+  /// Why the client gave up (kEventUnknownSubclass: the robot's name, class and subclass), or "".
+  const std::string& last_error() const { return last_error_; }
   /// The command actually sent last (after clamping, timeout and safety), SI units.
   double sent_v_mps() const { return sent_v_mps_; }
   double sent_w_radps() const { return sent_w_radps_; }
@@ -178,6 +185,7 @@ class ArcosClient {
   int pending_baud_ = 0;  // HOSTBAUD sent: switch our side at the next step
   SyncReply identity_;
   std::optional<ConfigPacket> config_;
+  std::string last_error_;
 
   // Odometry: counters unwrapped per session, mapped into a continuous frame by session_offset_.
   bool have_first_sip_ = false;

@@ -292,6 +292,9 @@ DecodeStatus decode_config(const Packet& p, ConfigPacket& out) {
   }
   if (!r.cstr(out.name)) return DecodeStatus::kOk;
   ++k;
+  auto s8 = [&](std::int8_t& v) { if (r.left() < 1) return false; v = static_cast<std::int8_t>(r.u8()); ++k; return true; };
+  auto u32 = [&](std::uint32_t& v) { if (r.left() < 4) return false; v = r.u32(); ++k; return true; };
+  auto str = [&](std::string& v) { if (r.left() < 1 || !r.cstr(v)) return false; ++k; return true; };
   (void)(u8(out.sip_cycle_ms) && u8(out.host_baud) && u8(out.aux_baud) && u16(out.has_gripper) &&
          u16(out.front_sonar) && u8(out.rear_sonar) && u16(out.low_battery_dv) &&
          u16(out.rev_count) && u16(out.watchdog_ms) && u8(out.normal_mpacs) &&
@@ -300,7 +303,15 @@ DecodeStatus decode_config(const Packet& p, ConfigPacket& out) {
          u16(out.rot_decel) && u16(out.rot_kp) && u16(out.rot_kv) && u16(out.rot_ki) &&
          u16(out.trans_accel) && u16(out.trans_decel) && u16(out.trans_kp) &&
          u16(out.trans_kv) && u16(out.trans_ki) && u8(out.front_bumps) && u8(out.rear_bumps) &&
-         u8(out.has_charger) && u8(out.sonar_cycle) && u8(out.autobaud));
+         u8(out.has_charger) && u8(out.sonar_cycle) && u8(out.autobaud) &&
+         u8(out.gyro_type) && s16(out.drift_factor) && u8(out.aux2_baud) && u8(out.aux3_baud) &&
+         u16(out.ticks_mm) && u16(out.shutdown_voltage) && str(out.firmware_version) &&
+         u16(out.gyro_cw) && u16(out.gyro_ccw) && u8(out.kinematics_delay) && u16(out.latvel_top) &&
+         u16(out.lataccel_top) && u16(out.latvel_max) && u16(out.lat_accel) && u16(out.lat_decel) &&
+         u16(out.charge_threshold) && u8(out.pdb_port) && u16(out.gyro_rate_limit) &&
+         s8(out.high_temperature_shutdown) && u16(out.power_bits) && u8(out.battery_type) &&
+         u16(out.soc_low) && u16(out.soc_shutdown) && str(out.bootloader_version) &&
+         u32(out.config_flags) && s16(out.gyro_fw_version));
   return DecodeStatus::kOk;
 }
 

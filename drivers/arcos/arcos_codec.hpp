@@ -206,7 +206,28 @@ struct ConfigPacket {
   std::uint16_t rot_kp = 0, rot_kv = 0, rot_ki = 0;
   std::uint16_t trans_accel = 0, trans_decel = 0, trans_kp = 0, trans_kv = 0, trans_ki = 0;
   std::uint8_t front_bumps = 0, rear_bumps = 0, has_charger = 0, sonar_cycle = 0, autobaud = 0;
-  int fields_present = 0;  // numeric fields decoded after the strings
+  // Later firmware and simulators append more (the order of ARIA's reader, docs/interop.md): a
+  // 101-byte CONFIGpac ends at autobaud, AMRISim's 124-byte one goes on; each is read only while
+  // bytes remain.
+  std::uint8_t gyro_type = 0;
+  std::int16_t drift_factor = 0;
+  std::uint8_t aux2_baud = 0, aux3_baud = 0;
+  std::uint16_t ticks_mm = 0, shutdown_voltage = 0;
+  std::string firmware_version;
+  std::uint16_t gyro_cw = 0, gyro_ccw = 0;
+  std::uint8_t kinematics_delay = 0;
+  std::uint16_t latvel_top = 0, lataccel_top = 0, latvel_max = 0, lat_accel = 0, lat_decel = 0;
+  std::uint16_t charge_threshold = 0;
+  std::uint8_t pdb_port = 0;
+  std::uint16_t gyro_rate_limit = 0;
+  std::int8_t high_temperature_shutdown = -128;  // -128: not sent
+  std::uint16_t power_bits = 0;
+  std::uint8_t battery_type = 0;
+  std::uint16_t soc_low = 0, soc_shutdown = 0;
+  std::string bootloader_version;
+  std::uint32_t config_flags = 0;
+  std::int16_t gyro_fw_version = 0;
+  int fields_present = 0;  // fields decoded after the three leading strings (name included)
 };
 DecodeStatus decode_config(const Packet& p, ConfigPacket& out);
 

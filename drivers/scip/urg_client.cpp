@@ -269,6 +269,19 @@ bool UrgClient::open_sequence() {
   }
   encode_simple(Command::kVV, "", &rq);
   if (!transact(rq, Command::kVV, &r)) return false;
+  if (r.kind == StatusKind::kRejected) {
+    // A sensor left in time-adjust mode by an earlier client (TM0 without TM2) refuses all but TM:
+    // 0E, or 0A from some emulators (docs/interop.md). QT and RS are refused too, so only TM2 gets
+    // it out; then ask again.
+    Reply tm;
+    Request tm2;
+    encode_tm(2, "", &tm2);
+    if (!transact(tm2, Command::kTM, &tm)) return false;
+    if (tm.kind == StatusKind::kOk) {
+      ++counters_.time_adjust_exits;  // in that mode the laser is off: nothing streams
+      if (!transact(rq, Command::kVV, &r)) return false;
+    }
+  }
   if (r.kind != StatusKind::kOk) {
     last_error_ = UrgError::kCommandRefused;
     return false;

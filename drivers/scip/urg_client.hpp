@@ -103,6 +103,7 @@ struct UrgCounters {
   std::uint64_t disconnects = 0;
   std::uint64_t reconnects = 0;
   std::uint64_t open_attempts = 0;
+  std::uint64_t time_adjust_exits = 0;  // sensor found in time-adjust mode (TM0 without TM2): TM2 sent
   int last_hardware_status = 0;
 };
 

@@ -126,10 +126,15 @@ void P3dxEmulator::receive(std::span<const std::uint8_t> bytes, TimeNs now_ns) {
   }
 }
 
+void P3dxEmulator::clear_motion() {
+  target_v_ = target_w_ = target_vl_ = target_vr_ = 0.0;
+  trans_pos_ = rot_pos_ = false;
+}
+
 void P3dxEmulator::close_session() {
   link_ = Link::kIdle;
   motors_enabled_ = false;
-  target_v_ = target_w_ = target_vl_ = target_vr_ = 0.0;
+  clear_motion();
   v_ = w_ = 0.0;
   encoder_stream_ = 0;
   vel2_mode_ = false;
@@ -153,6 +158,7 @@ void P3dxEmulator::handle(const Command& c, TimeNs now_ns) {
         } else if (link_ == Link::kReady) {
           link_ = Link::kOpen;  // OPEN, with or without argument
           motors_enabled_ = false;
+          clear_motion();       // a new session starts at rest (docs/interop.md)
           sonar_on_ = params_.sonar_enabled_at_open;
           next_sip_ns_ = now_ns_;
         } else {
@@ -180,7 +186,7 @@ void P3dxEmulator::handle(const Command& c, TimeNs now_ns) {
       motors_enabled_ = v != 0;
       if (!motors_enabled_) {
         v_ = w_ = 0.0;
-        target_v_ = target_w_ = target_vl_ = target_vr_ = 0.0;
+        clear_motion();
       }
       break;
     case 5:
@@ -188,11 +194,30 @@ void P3dxEmulator::handle(const Command& c, TimeNs now_ns) {
       if (v < 0) params_.decel_mmps2 = -v;
       break;
     case 6: params_.max_vel_mmps = std::min<double>(std::abs(v), params_.top_vel_mmps); break;
-    case 7: odo_x_mm_ = odo_y_mm_ = odo_th_rad_ = 0.0; break;
+    case 7:
+      odo_x_mm_ = odo_y_mm_ = odo_th_rad_ = 0.0;
+      rot_pos_ = false;  // a heading goal in the old frame means nothing now
+      break;
+    case 8:   // MOVE mm: drive that far along the path, at SETV speed with SETA ramps
+    case 12:  // HEAD deg: turn to that heading of the controller's frame, the shorter way
+    case 13:  // DHEAD deg: turn by that much from the current heading
+      if (vel2_mode_) {  // leaving wheel-speed mode: the other axis holds still
+        vel2_mode_ = false;
+        target_v_ = target_w_ = 0.0;
+      }
+      estop_ = false;
+      if (c.number == 8) {
+        trans_pos_ = true;
+        trans_goal_mm_ = 0.5 * (enc_left_mm_ + enc_right_mm_) + v;
+      } else {
+        rot_pos_ = true;
+        rot_goal_rad_ = odo_th_rad_ + (c.number == 12 ? core::wrap_angle(v * kDegToRad - odo_th_rad_) : v * kDegToRad);
+      }
+      break;
     case 9:
-    case 21: target_w_ = v; vel2_mode_ = false; estop_ = false; break;
+    case 21: target_w_ = v; rot_pos_ = false; vel2_mode_ = false; estop_ = false; break;
     case 10: params_.max_rotvel_dps = std::min<double>(std::abs(v), params_.top_rotvel_dps); break;
-    case 11: target_v_ = v; vel2_mode_ = false; estop_ = false; break;
+    case 11: target_v_ = v; trans_pos_ = false; vel2_mode_ = false; estop_ = false; break;
     case 18: queue_config(); break;
     case 19:
       encoder_stream_ = v == 1 ? 1 : 0;
@@ -203,19 +228,20 @@ void P3dxEmulator::handle(const Command& c, TimeNs now_ns) {
       if (v < 0) params_.rot_decel_dps2 = -v;
       break;
     case 28: sonar_on_ = v != 0; break;
-    case 29: target_v_ = target_w_ = target_vl_ = target_vr_ = 0.0; break;
+    case 29: clear_motion(); break;
     case 32: {
       const auto bits = static_cast<std::uint16_t>(v);
       target_vr_ = static_cast<std::int8_t>(bits & 0xFF) * 20.0;
       target_vl_ = static_cast<std::int8_t>(bits >> 8) * 20.0;
       vel2_mode_ = true;
+      trans_pos_ = rot_pos_ = false;
       estop_ = false;
       break;
     }
     case 55:
     case 57:
       estop_ = true;
-      target_v_ = target_w_ = target_vl_ = target_vr_ = 0.0;
+      clear_motion();
       break;
     case 50: {
       static constexpr int kRates[] = {9600, 19200, 38400, 57600, 115200};
@@ -238,6 +264,9 @@ void P3dxEmulator::step(TimeNs now_ns) {
     const TimeNs h = std::min(params_.physics_step_ns, now_ns - now_ns_);
     if (motors_enabled_ && !watchdog_tripped_ && now_ns_ - last_packet_ns_ > params_.watchdog_ns) {
       watchdog_tripped_ = true;
+      // Unless told to follow the manual, the stop forgets what was commanded: the next packet,
+      // often a new client's SYNC0, revives the controller but not the motion (docs/interop.md).
+      if (!params_.watchdog_revives_last_speed) clear_motion();
     }
     integrate(static_cast<double>(h) * 1e-9);
     now_ns_ += h;
@@ -257,6 +286,14 @@ void P3dxEmulator::integrate(double dt) {
     tv = 0.5 * (target_vl_ + target_vr_);
     tw = (target_vr_ - target_vl_) / base_mm / kDegToRad;
   }
+  // Position moves: the speed from which the decel still stops at the goal, within the max.
+  auto to_goal = [](double rem, double vmax, double decel) {
+    return std::copysign(std::min(vmax, std::sqrt(2.0 * decel * std::abs(rem))), rem);
+  };
+  const double rem_mm = trans_goal_mm_ - 0.5 * (enc_left_mm_ + enc_right_mm_);
+  const double rem_deg = (rot_goal_rad_ - odo_th_rad_) / kDegToRad;
+  if (trans_pos_) tv = to_goal(rem_mm, params_.max_vel_mmps, params_.decel_mmps2);
+  if (rot_pos_) tw = to_goal(rem_deg, params_.max_rotvel_dps, params_.rot_decel_dps2);
   tv = std::clamp(tv, -params_.max_vel_mmps, params_.max_vel_mmps);
   tw = std::clamp(tw, -params_.max_rotvel_dps, params_.max_rotvel_dps);
   const bool forced_stop = watchdog_tripped_ || estop_;
@@ -270,6 +307,15 @@ void P3dxEmulator::integrate(double dt) {
   const double rdecel = forced_stop ? params_.stop_rot_decel_dps2 : params_.rot_decel_dps2;
   v_ = ramp(v_, tv, params_.accel_mmps2, decel, dt);
   w_ = ramp(w_, tw, params_.rot_accel_dps2, rdecel, dt);
+  if (motors_enabled_ && !forced_stop) {
+    // Land on the goal: the last step covers exactly what remains, then the axis holds still.
+    auto land = [dt](double& vel, double rem) {
+      if (std::abs(rem) < 1e-9) vel = 0.0;
+      else if (vel * rem > 0.0 && std::abs(vel) * dt > std::abs(rem)) vel = rem / dt;
+    };
+    if (trans_pos_) land(v_, rem_mm);
+    if (rot_pos_) land(w_, rem_deg);
+  }
 
   // Encoder travel per wheel (what the controller measures), in mm.
   const double w_rad = w_ * kDegToRad;
@@ -389,7 +435,15 @@ void P3dxEmulator::queue_config() {
       .u16(static_cast<std::uint16_t>(params_.rot_decel_dps2)).u16(40).u16(20).u16(0)
       .u16(static_cast<std::uint16_t>(params_.accel_mmps2))
       .u16(static_cast<std::uint16_t>(params_.decel_mmps2)).u16(30).u16(10).u16(0)
-      .u8(5).u8(5).u8(0).u8(40).u8(0);
+      .u8(5).u8(5).u8(0).u8(40).u8(0)
+      // Then, in the order of ARIA's reader (docs/interop.md): no gyro, drift factor 0, aux2/aux3
+      // baud 0, ticks/mm and shutdown voltage not known (0), the firmware, gyro CW/CCW 0,
+      // kinematics delay 0, no lateral axis (5 x 0), charge threshold 0, PDB port 0, gyro rate
+      // limit 0, no high-temperature shutdown (-128), power bits 0, battery type 0, state of
+      // charge low/shutdown 0, no bootloader version, config flags 0, gyro firmware 0.
+      .u8(0).s16(0).u8(0).u8(0).u16(0).u16(0).cstr("splam-p3dx-sim")
+      .u16(0).u16(0).u8(0).u16(0).u16(0).u16(0).u16(0).u16(0).u16(0).u8(0).u16(0)
+      .u8(0x80).u16(0).u8(0).u16(0).u16(0).cstr("").u32(0).s16(0);
   queue(w.finish());
 }
 

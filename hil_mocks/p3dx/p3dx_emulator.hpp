@@ -57,6 +57,12 @@ struct P3dxParams {
   // Protocol timing.
   TimeNs sip_period_ns = 100'000'000;
   TimeNs watchdog_ns = 2'000'000'000;
+  // What the next packet after a watchdog stop does (docs/interop.md). false (the default): the
+  // stop clears the commanded velocities and position moves, so the robot stays at rest until a
+  // new motion command; a reconnecting client's SYNC0 (the same bytes as PULSE) never sets it
+  // driving again. true: the manual's rule (MAN-AROS p.43, not checked on hardware), the robot
+  // revives and accelerates back to its last commanded speed.
+  bool watchdog_revives_last_speed = false;
   TimeNs physics_step_ns = 5'000'000;   // integration step inside step()
   double battery_v = 13.0;
   int host_baud = 9600;                 // the rate it listens at after power-up (0: any rate);
@@ -117,6 +123,7 @@ class P3dxEmulator {
   void queue_config();
   void queue_encoder();
   void close_session();
+  void clear_motion();  // targets to zero, position moves cancelled
   double sonar_range_mm(int i) const;
 
   mutable std::mutex mu_;
@@ -142,6 +149,12 @@ class P3dxEmulator {
   int host_baud_ = 9600;
   double target_v_ = 0.0, target_w_ = 0.0;           // mm/s, deg/s
   double target_vl_ = 0.0, target_vr_ = 0.0;         // VEL2 mode, mm/s
+  // Position moves (MOVE, HEAD, DHEAD): translation and rotation each either follow a velocity
+  // (VEL / RVEL) or drive to a goal with the max velocity and accel/decel in force, until a
+  // velocity command (VEL, RVEL, ROTATE, VEL2), STOP, E-STOP, ENABLE 0 or CLOSE cancels them.
+  bool trans_pos_ = false, rot_pos_ = false;
+  double trans_goal_mm_ = 0.0;   // the encoders' mean travel at the goal
+  double rot_goal_rad_ = 0.0;    // the controller's (unwrapped) heading at the goal
   double v_ = 0.0, w_ = 0.0;                         // actual, mm/s and deg/s
   core::Pose2 truth_;
   double odo_x_mm_ = 0.0, odo_y_mm_ = 0.0, odo_th_rad_ = 0.0;

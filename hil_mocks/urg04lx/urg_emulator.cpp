@@ -221,8 +221,8 @@ void UrgEmulator::execute(std::string_view line, rt::TimeNs now_ns) {
   if (body == "SCIP2.0") return reply(echo, "0E");  // already in SCIP 2.0
   if (body.size() < 2) return reply(echo, "0E");
   const std::string_view cmd = body.substr(0, 2), params = body.substr(2);
-  // In time-adjust mode only TM is accepted.
-  if (tm_adjust_ && cmd != "TM") return reply(echo, "0A");
+  // In time-adjust mode only TM is accepted (the refusal's code: docs/interop.md).
+  if (tm_adjust_ && cmd != "TM") return reply(echo, config_.time_adjust_refusal);
 
   if (cmd == "VV" || cmd == "PP" || cmd == "II") {
     if (!params.empty()) return reply(echo, "0C");

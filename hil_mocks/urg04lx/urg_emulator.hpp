@@ -45,6 +45,11 @@ struct UrgEmulatorConfig {
   core::Pose2 T_base_laser{};
   /// Delay from the last step measured to the frame's first byte leaving the sensor.
   rt::TimeNs output_latency_ns = 2 * rt::kNsPerMs;
+  /// The status of every command but TM (and SCIP2.0) in time-adjust mode (TM0 without TM2). The
+  /// SCIP 2.0 spec only says no other command is accepted; urg_library expects "0E" ("undefined
+  /// command 2") and fails to connect at every baud rate on anything else, so 0E is the default;
+  /// "0A" is what urg-sim answered before (docs/interop.md).
+  std::string time_adjust_refusal = "0E";
 };
 
 /// One scan the emulator sent, with what it measured: compare a client's scan with this.

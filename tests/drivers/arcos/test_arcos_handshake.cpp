@@ -4,6 +4,9 @@
 
 #include <poll.h>
 
+#include <algorithm>
+#include <cmath>
+#include <numbers>
 #include <string>
 #include <vector>
 
@@ -26,6 +29,8 @@ struct ScriptedRobot {
   bool open = false;
   arcos::TimeNs next_sip = 0;
   std::vector<std::uint8_t> received;  // command numbers
+  std::vector<std::int16_t> th;         // THPOS of successive SIPs (empty: 0), the last repeated
+  std::size_t sips_sent = 0;
 
   void reply(std::uint8_t type, const std::vector<std::uint8_t>& data = {}) {
     arcos::Frame f;
@@ -80,7 +85,13 @@ struct ScriptedRobot {
     if (open && now >= next_sip) {
       std::vector<std::uint8_t> sip(19, 0);
       sip[10] = 120;  // 12.0 V
+      if (!th.empty()) {
+        const auto v = static_cast<std::uint16_t>(th[std::min(sips_sent, th.size() - 1)]);
+        sip[4] = static_cast<std::uint8_t>(v & 0xFF);
+        sip[5] = static_cast<std::uint8_t>(v >> 8);
+      }
       reply(0x32, sip);
+      ++sips_sent;
       next_sip = now + 100 * kMs;
     }
   }
@@ -174,4 +185,115 @@ TEST_CASE("arcos handshake: configured conversion factors override the subclass'
   arcos::ArcosClient bad;
   CHECK(bad.configure(p, &err) == arcos::ArcosStatus::kBadParams);
   CHECK(err.find("dist_conv_mm") != std::string::npos);
+}
+
+// ---------------------------------------------------------------- interop (issue 19)
+
+TEST_CASE("arcos interop: the P3DX family is accepted, any case, with accessory suffixes, on the base's factors", "[drivers][arcos][interop]") {
+  // AMRISim's default P3DX model answers p3dx-sh-lms1xx; ARIA accepts it (a parameter file per
+  // accessory set on the same base).
+  const std::pair<const char*, double> cases[] = {
+      {"p3dx", 0.485}, {"P3DX", 0.485}, {"p3dx-sh", 1.0}, {"P3DX-SH", 1.0},
+      {"p3dx-sh-lms1xx", 1.0}, {"p3dx-sh-lms200", 1.0}, {"P3DX-SH-LMS1XX", 1.0}};
+  for (const auto& [subclass, dist] : cases) {
+    CAPTURE(subclass);
+    ScriptedRobot robot;
+    robot.subclass = subclass;
+    std::string err;
+    REQUIRE(robot.pty.open(&err));
+    arcos::ArcosClient c;
+    arcos::ArcosParams p;
+    p.port = robot.pty.slave_path();
+    REQUIRE(c.configure(p, &err) == arcos::ArcosStatus::kOk);
+    arcos::TimeNs now = 0;
+    REQUIRE(c.activate(now, &err) == arcos::ArcosStatus::kOk);
+    CHECK(run(robot, c, now, 500));
+    CHECK(c.identity().subclass == subclass);
+    CHECK(c.factors().dist_conv_mm == dist);
+    CHECK(c.factors().angle_conv_rad == 0.001534);
+    // The same names are accepted as the configured subclass.
+    arcos::ArcosParams q;
+    q.subclass = subclass;
+    arcos::ArcosClient d;
+    CHECK(d.configure(q, &err) == arcos::ArcosStatus::kOk);
+  }
+}
+
+TEST_CASE("arcos interop: other robots are refused, the robot's name in the error", "[drivers][arcos][interop]") {
+  for (const char* subclass : {"p3at", "peoplebot", "p3at-sh", "P3DXSH", "p3dx-", "p3dx-sh--x", "amigo"}) {
+    CAPTURE(subclass);
+    ScriptedRobot robot;
+    robot.subclass = subclass;
+    std::string err;
+    REQUIRE(robot.pty.open(&err));
+    arcos::ArcosClient c;
+    arcos::ArcosParams p;
+    p.port = robot.pty.slave_path();
+    REQUIRE(c.configure(p, &err) == arcos::ArcosStatus::kOk);
+    arcos::TimeNs now = 0;
+    REQUIRE(c.activate(now, &err) == arcos::ArcosStatus::kOk);
+    CHECK_FALSE(run(robot, c, now, 500));
+    CHECK(c.state() == arcos::ClientState::kInactive);
+    CHECK((c.take_events() & arcos::kEventUnknownSubclass) != 0);
+    CHECK(c.last_error().find(std::string("\"") + subclass + "\"") != std::string::npos);
+    CHECK(c.last_error().find("not a P3DX") != std::string::npos);
+    arcos::ArcosParams q;
+    q.subclass = subclass;
+    arcos::ArcosClient d;
+    CHECK(d.configure(q, &err) == arcos::ArcosStatus::kBadParams);
+    CHECK(err.find(subclass) != std::string::npos);
+  }
+}
+
+TEST_CASE("arcos interop: THPOS as 0..4095 (p3dx-sim) or signed (AMRISim) gives the same heading", "[drivers][arcos][interop]") {
+  // The same motion, counted in heading units: a turn to -48.9 deg (raw D3 0D = 3539 against
+  // D3 FD = -557, the issue's capture), on through -180 deg, back, and a full turn.
+  std::vector<int> counts;
+  for (int k = 0; k >= -557; k -= 50) counts.push_back(k);
+  counts.push_back(-557);
+  for (int k = -557; k >= -2600; k -= 90) counts.push_back(k);
+  for (int k = -2600; k <= 4500; k += 110) counts.push_back(k);
+  auto run_with = [&](bool signed_form) {
+    ScriptedRobot robot;
+    for (int k : counts) {
+      const int u = ((k % 4096) + 4096) % 4096;            // 0..4095
+      const int sg = u >= 2048 ? u - 4096 : u;              // -2048..2047
+      robot.th.push_back(static_cast<std::int16_t>(signed_form ? sg : u));
+    }
+    std::string err;
+    REQUIRE(robot.pty.open(&err));
+    arcos::ArcosClient c;
+    arcos::ArcosParams p;
+    p.port = robot.pty.slave_path();
+    REQUIRE(c.configure(p, &err) == arcos::ArcosStatus::kOk);
+    arcos::TimeNs now = 0;
+    REQUIRE(c.activate(now, &err) == arcos::ArcosStatus::kOk);
+    REQUIRE(run(robot, c, now, 500));
+    std::vector<double> th;
+    std::uint64_t seen = 0;
+    for (int i = 0; i < 20000 && robot.sips_sent < counts.size() + 2; ++i) {
+      now += 10 * arcos::TimeNs{1'000'000};
+      robot.pump(now);
+      pollfd pf{c.port_fd(), POLLIN, 0};
+      ::poll(&pf, 1, 2);
+      c.step(now);
+      if (c.robot().sip_count != seen) {
+        seen = c.robot().sip_count;
+        th.push_back(c.robot().odom.th_rad);
+      }
+    }
+    return th;
+  };
+  {
+    const std::vector<double> a = run_with(false), b = run_with(true);
+    REQUIRE(a.size() >= counts.size());
+    REQUIRE(b.size() == a.size());
+    for (std::size_t i = 0; i < a.size(); ++i) {
+      CAPTURE(i);
+      CHECK(a[i] == Approx(b[i]).margin(1e-12));
+      // and both follow the motion (th[0] is the handshake's SIP, the session's origin)
+      const int k = counts[std::min(i, counts.size() - 1)];
+      CHECK(std::remainder(a[i] - k * 0.001534, 2 * std::numbers::pi) == Approx(0.0).margin(1e-9));
+    }
+  }
 }

@@ -239,7 +239,9 @@ TEST_CASE("p3dx emulator: no motion before ENABLE 1, then acceleration within th
 }
 
 TEST_CASE("p3dx emulator: the 2 s watchdog stops the robot and the next packet revives it", "[hil][p3dx]") {
-  Harness h;
+  P3dxParams p;
+  p.watchdog_revives_last_speed = true;  // the manual's rule; the default is in test_p3dx_interop.cpp
+  Harness h(p);
   h.open_session();
   h.send(cmd_int(arcos::Cmd::kEnable, 1));
   h.send(cmd_int(arcos::Cmd::kVel, 200));

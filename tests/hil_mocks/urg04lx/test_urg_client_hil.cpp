@@ -345,3 +345,32 @@ TEST_CASE("host stamps follow a drifting sensor clock", "[hil]") {
   CHECK(std::abs(last_err_ms) < 9.0);
   CHECK(client.clock_filter().drift_correction_ns() < -3 * rt::kNsPerMs);
 }
+
+// Interop (issue 19): a client (urg_library's time sync, say) sent TM0 and went away without TM2.
+// The sensor then refuses everything but TM; urg-sim answers 0E (docs/interop.md), an older
+// urg-sim and possibly some firmware 0A. Our client must notice, send TM2 and carry on, either way.
+TEST_CASE("interop: client recovers a sensor left in time-adjust mode (TM0 without TM2), 0E or 0A", "[hil][interop]") {
+  for (const char* refusal : {"0E", "0A"}) {
+    CAPTURE(refusal);
+    hil::UrgEmulatorConfig cfg = quiet();
+    cfg.time_adjust_refusal = refusal;
+    Rig rig(cfg);
+    {
+      drivers::SerialPort port;
+      std::string err;
+      REQUIRE(port.open(rig.link.string(), 115200, &err));
+      const std::string cmds = "SCIP2.0\nTM0\n";
+      port.write_all({reinterpret_cast<const std::uint8_t*>(cmds.data()), cmds.size()}, 500);
+      std::this_thread::sleep_for(std::chrono::milliseconds(200));
+      port.close();
+    }
+    scip::UrgClient client(rig.clock);
+    REQUIRE(client.configure(rig.client_config()) == scip::ConfigError::kOk);
+    REQUIRE(client.activate());
+    CHECK(client.info().serial == "H0614967");
+    CHECK(client.clock_filter().synced());  // its own TM0/TM1/TM2 worked after the recovery
+    auto scan = std::make_unique<core::LaserScan>();
+    for (int i = 0; i < 3; ++i) REQUIRE(next_scan(client, scan.get()));
+    client.deactivate();
+  }
+}

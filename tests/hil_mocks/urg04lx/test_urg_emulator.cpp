@@ -129,7 +129,7 @@ TEST_CASE("emulator gives the specified status for every bad parameter", "[hil]"
   CHECK(st("TM3") == "01");
   CHECK(st("TM0") == "00");
   CHECK(st("TM0") == "02");
-  CHECK(st("BM") == "0A");  // nothing but TM in time-adjust mode
+  CHECK(st("BM") == "0E");  // nothing but TM in time-adjust mode (docs/interop.md)
   CHECK(st("TM2") == "00");
   CHECK(st("SS11520X") == "01");
   CHECK(st("SS123456") == "02");
@@ -415,4 +415,31 @@ TEST_CASE("commands split across writes and CRLF endings are understood", "[hil]
   REQUIRE(rs.size() == 2u);
   CHECK(rs[0].echo.command == scip::Command::kScip20);
   CHECK(rs[1].value("SERI") == "H0614967");
+}
+
+// Interop (issue 19): after TM0 without TM2 every other command is refused. urg_library expects
+// 0E there (and otherwise fails at every baud rate); the real URG-04LX's code is not documented,
+// so urg-sim answers 0E by default and 0A on request (docs/interop.md).
+TEST_CASE("interop: in time-adjust mode every command but TM is refused with 0E (0A configurable)", "[hil][interop]") {
+  for (const char* refusal : {"", "0A"}) {
+    CAPTURE(refusal);
+    UrgEmulatorConfig c = quiet_config();
+    c.boot_in_scip11 = false;
+    if (*refusal) c.time_adjust_refusal = refusal;
+    const std::string want = *refusal ? refusal : "0E";
+    UrgEmulator e(c, &room(), nullptr, 0);
+    rt::TimeNs t = 0;
+    auto st = [&](const std::string& cmd) { return status_of(ask(e, cmd, t += kMs)); };
+    CHECK(st("TM0") == "00");
+    for (const char* cmd : {"MD0044072501000", "MS0044072501000", "GD0044072501", "GS0044072501", "BM",
+                            "VV", "PP", "II", "QT", "RS", "SS115200", "CR05", "HS1", "XY"}) {
+      CAPTURE(cmd);
+      CHECK(st(cmd) == want);
+    }
+    CHECK(st("SCIP2.0") == "0E");  // already in SCIP 2.0
+    CHECK(st("TM1") == "00");
+    CHECK(st("TM2") == "00");
+    CHECK(st("VV") == "00");
+    CHECK(st("BM") == "00");
+  }
 }
