@@ -10,6 +10,10 @@
 // --link makes PATH a symlink to the pty (a stable name, like a udev rule would give).
 // --tcp PORT also serves ARCOS on TCP (127.0.0.1, as MobileSim on 8101): one client at a time,
 // the same controller as the pty.
+//
+// Exit codes (firmware_host/common/exit_codes.hpp): 0 after SIGTERM/SIGINT or --help, 64 usage,
+// 65 the world file missing or malformed, 70 the pty, link or TCP port cannot be set up (as
+// splamd --sim's simulated robot) or an internal error.
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
@@ -20,6 +24,7 @@
 #include <string>
 #include <thread>
 
+#include "firmware_host/common/exit_codes.hpp"
 #include "firmware_host/common/paths.hpp"
 #include "hil_mocks/common/sim_process.hpp"
 #include "hil_mocks/p3dx/p3dx_emulator.hpp"
@@ -29,14 +34,17 @@
 
 namespace {
 
+using splam::host::kExitData;
+using splam::host::kExitInternal;
+using splam::host::kExitOk;
+using splam::host::kExitUsage;
+
 int usage(const char* why) {
   std::fprintf(stderr, "p3dx-sim: %s\nusage: p3dx-sim [--world FILE] [--subclass p3dx|p3dx-sh] [--link PATH] [--baud N] [--tcp PORT]\n", why);
-  return 2;
+  return kExitUsage;
 }
 
-}  // namespace
-
-int main(int argc, char** argv) {
+int run(int argc, char** argv) {
   using namespace splam;
   std::string world_path, subclass = "p3dx-sh", link;
   int tcp_port = -1;
@@ -72,7 +80,7 @@ int main(int argc, char** argv) {
       tcp_port = static_cast<int>(port);
     } else if (a == "-h" || a == "--help") {
       usage("an emulated P3DX on a pty");
-      return 0;
+      return kExitOk;
     } else {
       return usage(("unknown argument '" + a + "'").c_str());
     }
@@ -85,7 +93,7 @@ int main(int argc, char** argv) {
   if (world_path.empty()) world_path = host::config_path("worlds/corridors.json").string();
 
   std::optional<hil::World> world = hil::load_world_or_report("p3dx-sim", world_path);
-  if (!world) return 1;
+  if (!world) return kExitData;
 
   const volatile std::sig_atomic_t& g_stop = hil::install_stop_signals();
 
@@ -94,15 +102,15 @@ int main(int argc, char** argv) {
   std::string err;
   if (!server.open(&err)) {
     std::fprintf(stderr, "p3dx-sim: %s\n", err.c_str());
-    return 1;
+    return kExitInternal;
   }
   if (!link.empty() && !server.link_to(link, &err)) {
     std::fprintf(stderr, "p3dx-sim: %s\n", err.c_str());
-    return 1;
+    return kExitInternal;
   }
   if (tcp_port >= 0 && !server.listen_tcp(tcp_port, &err)) {
     std::fprintf(stderr, "p3dx-sim: %s\n", err.c_str());
-    return 1;
+    return kExitInternal;
   }
   std::printf("%s\n", server.slave_path().c_str());
   std::fflush(stdout);
@@ -124,5 +132,18 @@ int main(int argc, char** argv) {
                t.true_pose.th_rad);
   server.close();
   if (!link.empty()) std::remove(link.c_str());
-  return 0;
+  return kExitOk;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    return run(argc, argv);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "p3dx-sim: internal error: %s\n", e.what());
+  } catch (...) {
+    std::fputs("p3dx-sim: internal error: an unknown exception\n", stderr);
+  }
+  return splam::host::kExitInternal;
 }

@@ -5,6 +5,9 @@
 //
 //   robot-sim [--world FILE] [--subclass p3dx|p3dx-sh] [--baud N] [--link-arcos PATH]
 //             [--link-scip PATH] [--laser-x M] [--no-noise] [--seed N] [--timer-start MS]
+// Exit codes (firmware_host/common/exit_codes.hpp): 0 after SIGTERM/SIGINT or --help, 64 usage,
+// 65 the world file missing or malformed, 70 a pty or link cannot be set up (as splamd --sim's
+// simulated robot) or an internal error.
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
@@ -12,6 +15,7 @@
 #include <optional>
 #include <string>
 
+#include "firmware_host/common/exit_codes.hpp"
 #include "firmware_host/common/paths.hpp"
 #include "hil_mocks/common/sim_process.hpp"
 #include "hil_mocks/p3dx/p3dx_emulator.hpp"
@@ -23,17 +27,20 @@
 
 namespace {
 
+using splam::host::kExitData;
+using splam::host::kExitInternal;
+using splam::host::kExitOk;
+using splam::host::kExitUsage;
+
 int usage(const char* why) {
   std::fprintf(stderr,
                "robot-sim: %s\nusage: robot-sim [--world FILE] [--subclass p3dx|p3dx-sh] [--baud N] "
                "[--link-arcos PATH] [--link-scip PATH] [--laser-x M] [--no-noise] [--seed N] [--timer-start MS]\n",
                why);
-  return 2;
+  return kExitUsage;
 }
 
-}  // namespace
-
-int main(int argc, char** argv) {
+int run(int argc, char** argv) {
   using namespace splam;
   std::string world_path, subclass = "p3dx-sh", link_arcos, link_scip;
   int baud = 9600;
@@ -70,7 +77,7 @@ int main(int argc, char** argv) {
       urg_cfg.timer_start_ms = static_cast<std::uint32_t>(std::strtoul(v, nullptr, 10));
     } else if (a == "-h" || a == "--help") {
       usage("an emulated P3DX and URG-04LX on two ptys");
-      return 0;
+      return kExitOk;
     } else {
       return usage(("unknown argument '" + a + "'").c_str());
     }
@@ -81,7 +88,7 @@ int main(int argc, char** argv) {
   params.host_baud = baud;
   if (world_path.empty()) world_path = host::config_path("worlds/corridors.json").string();
   std::optional<hil::World> world = hil::load_world_or_report("robot-sim", world_path);
-  if (!world) return 1;
+  if (!world) return kExitData;
   const volatile std::sig_atomic_t& g_stop = hil::install_stop_signals();
 
   rt::MonotonicClock clock;
@@ -97,7 +104,7 @@ int main(int argc, char** argv) {
   if (!robot_server.open(&err) || (!link_arcos.empty() && !robot_server.link_to(link_arcos, &err)) ||
       (!link_scip.empty() && !laser_server.set_link(link_scip, &err)) || !laser_server.open(&err)) {
     std::fprintf(stderr, "robot-sim: %s\n", err.c_str());
-    return 1;
+    return kExitInternal;
   }
   std::printf("%s\n%s\n", robot_server.slave_path().c_str(), laser_server.slave_path().c_str());
   std::fflush(stdout);
@@ -114,5 +121,18 @@ int main(int argc, char** argv) {
   robot_server.close();
   if (!link_arcos.empty()) std::remove(link_arcos.c_str());
   if (!link_scip.empty()) std::remove(link_scip.c_str());
-  return 0;
+  return kExitOk;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    return run(argc, argv);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "robot-sim: internal error: %s\n", e.what());
+  } catch (...) {
+    std::fputs("robot-sim: internal error: an unknown exception\n", stderr);
+  }
+  return splam::host::kExitInternal;
 }

@@ -4,14 +4,23 @@
 // robot's odometry error and the localizer's settings come from the config (default: sim.toml of
 // the config folder).
 //   sim-tour --tour NAME|FILE --out DIR [--seed N] [--config FILE]
+// Exit codes (firmware_host/common/exit_codes.hpp): 0 the run did what it set out to do; 1 (the
+// harness's verdict, outside the table, as grep's "no match") the run ended and wrote every output
+// but did not finish the tour / the exploration (a time limit, --stop-at of a tour) or touched a
+// wall (summary.json says which: tour_finished / exploration_complete, collisions); 64 usage;
+// 65 the world or tour file missing or malformed; 70 internal; 78 the config, or an output that
+// cannot be written (as splamd's output folder).
 #include <algorithm>
 #include <charconv>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <exception>
 #include <filesystem>
+#include <stdexcept>
 #include <string>
 
+#include "firmware_host/common/exit_codes.hpp"
 #include "firmware_host/common/paths.hpp"
 #include "firmware_host/config/config.hpp"
 #include "firmware_host/io/map_export.hpp"
@@ -27,6 +36,33 @@ using namespace splam;
 
 namespace {
 
+using host::kExitConfig;
+using host::kExitData;
+using host::kExitInternal;
+using host::kExitOk;
+using host::kExitUsage;
+/// The run ended and wrote its outputs, but did not finish (the tour, or exploring) or collided:
+/// a result, not an error (summary.json has the same).
+constexpr int kExitUnfinished = 1;
+
+/// An output that cannot be written (exit 78, as splamd's output folder).
+struct OutputError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+void make_out_dir(const fs::path& out) {
+  std::error_code ec;
+  fs::create_directories(out, ec);
+  if (ec) throw OutputError("cannot create the output folder " + out.string() + ": " + ec.message());
+}
+
+/// Prints why a run failed and returns its exit code (the world or tour file 65, the config or an
+/// output 78); other exceptions escape to main, which says "internal error" and returns 70.
+int report(const char* what, int code) {
+  std::fprintf(stderr, "sim-tour: %s\n", what);
+  return code;
+}
+
 /// A world of the config folder by name, or a file.
 fs::path world_file(const std::string& arg) {
   if (fs::exists(arg)) return arg;
@@ -36,7 +72,7 @@ fs::path world_file(const std::string& arg) {
 /// The contract's files of a simulated run from its samples, the trajectory as the pose graph
 /// places it (the online estimate without one): trajectory.csv, map.json, map.svg (the world's
 /// walls and `layers`' tree and title added to the paths), map.pgm/map.yaml. Returns the
-/// per-scan latencies (summary.json's latency_us). Throws on a write error.
+/// per-scan latencies (summary.json's latency_us). Throws OutputError on a write error.
 std::vector<double> write_run_files(const fs::path& out, const std::vector<hil::sim::SimSample>& samples,
                                     const hil::World& world, const core::FeatureMap& map, host::io::SvgLayers layers) {
   std::vector<host::io::TrajectoryRow> rows;
@@ -65,7 +101,7 @@ std::vector<double> write_run_files(const fs::path& out, const std::vector<hil::
       !host::io::write_map_json(out / "map.json", splines, err) ||
       !host::io::write_map_svg(out / "map.svg", splines, layers, err) ||
       !host::io::write_occupancy_map(out / "map", splines, est, {}, err))
-    throw std::runtime_error(err);
+    throw OutputError(err);
   return latency;
 }
 
@@ -98,10 +134,10 @@ int run_explore(const std::string& world_arg, const std::string& out_arg, const 
     const hil::sim::SimResult& r = x.sim;
 
     const fs::path out = out_arg;
-    fs::create_directories(out);
+    make_out_dir(out);
     std::string err;
     host::io::EventLog events;
-    if (!events.open(out / "events.log", err)) throw std::runtime_error(err);
+    if (!events.open(out / "events.log", err)) throw OutputError(err);
     events.event(0.0, "started exploring " + world_path.string() + " with " + config_file.string() + ", seed " +
                           std::to_string(seed) + ", explorer " + explorer + (pure_area ? " (new area alone)" : ""));
     for (const auto& e : x.events) events.event(e.t_s, e.text);
@@ -151,7 +187,7 @@ int run_explore(const std::string& world_arg, const std::string& out_arg, const 
     sm.extra["seed"] = seed;
     sm.extra["config"] = config_file.string();
     sm.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
-    if (!host::io::write_summary_json(out / "summary.json", sm, err)) throw std::runtime_error(err);
+    if (!host::io::write_summary_json(out / "summary.json", sm, err)) throw OutputError(err);
     std::printf("%s: explorer %s seed %u coverage %.4f complete %d collisions %d nodes %d ate_rmse_m %.4f "
                 "odom_ate_rmse_m %.3f online_max_heading_err_deg %.2f time_to_95_s %.1f path_to_95_m %.1f "
                 "duration_s %.1f distance_m %.1f low_quality %.4f wall_s %.1f\n",
@@ -159,16 +195,17 @@ int run_explore(const std::string& world_arg, const std::string& out_arg, const 
                 x.collisions, x.srt_nodes, r.ate_rmse_m, r.odom_ate_rmse_m, r.online_max_heading_err_deg,
                 x.time_to_95_s, x.path_to_95_m, x.end_s, r.distance_m,
                 low_quality, sm.wall_s);
-    return (x.exploration_complete || stop_at_s > 0.0) && x.collisions == 0 ? 0 : 1;
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "sim-tour: %s\n", e.what());
-    return 1;
+    return (x.exploration_complete || stop_at_s > 0.0) && x.collisions == 0 ? kExitOk : kExitUnfinished;
+  } catch (const hil::WorldError& e) {
+    return report(e.what(), kExitData);
+  } catch (const host::ConfigError& e) {
+    return report(e.what(), kExitConfig);
+  } catch (const OutputError& e) {
+    return report(e.what(), kExitConfig);
   }
 }
 
-}  // namespace
-
-int main(int argc, char** argv) {
+int run(int argc, char** argv) {
   std::string tour_arg, out_arg, config_arg, scan_log_arg, world_arg, explorer_arg = "srt";
   bool explore = false, pure_area = false, verbose = false;
   std::string skew = "corrected";
@@ -190,7 +227,7 @@ int main(int argc, char** argv) {
       const std::string v = argv[++i];
       if (std::from_chars(v.data(), v.data() + v.size(), seed).ec != std::errc()) {
         std::fprintf(stderr, "sim-tour: --seed takes a number, not '%s'\n", v.c_str());
-        return 2;
+        return kExitUsage;
       }
     } else if (a == "--stop-at" && i + 1 < argc) {
       const std::string v = argv[++i];
@@ -198,7 +235,7 @@ int main(int argc, char** argv) {
       stop_at_s = std::strtod(v.c_str(), &end);
       if (end == v.c_str() || *end != '\0' || !(stop_at_s > 0.0)) {
         std::fprintf(stderr, "sim-tour: --stop-at takes a positive number of seconds, not '%s'\n", v.c_str());
-        return 2;
+        return kExitUsage;
       }
     } else if (a == "--explore") {
       explore = true;
@@ -208,13 +245,13 @@ int main(int argc, char** argv) {
       explorer_arg = argv[++i];
       if (explorer_arg != "srt" && explorer_arg != "frontier") {
         std::fprintf(stderr, "sim-tour: --explorer is srt or frontier, not '%s'\n", explorer_arg.c_str());
-        return 2;
+        return kExitUsage;
       }
     } else if (a == "--skew" && i + 1 < argc) {
       skew = argv[++i];
       if (skew != "corrected" && skew != "uncorrected" && skew != "off") {
         std::fprintf(stderr, "sim-tour: --skew is corrected, uncorrected or off, not '%s'\n", skew.c_str());
-        return 2;
+        return kExitUsage;
       }
     } else if (a == "--verbose") {
       verbose = true;
@@ -226,7 +263,7 @@ int main(int argc, char** argv) {
       patrol_until_s = std::strtod(v.c_str(), &end);
       if (end == v.c_str() || *end != '\0' || !(patrol_until_s > 0.0)) {
         std::fprintf(stderr, "sim-tour: --patrol-until takes a positive number of seconds, not '%s'\n", v.c_str());
-        return 2;
+        return kExitUsage;
       }
     } else if (a == "--map-from-truth") {
       map_from_truth = true;
@@ -251,24 +288,28 @@ int main(int argc, char** argv) {
                 "  --map-from-truth: first map the tour from the true poses, then localize against that\n"
                 "  fixed map (the localizer's error alone, without the drift mapping leaves in the map)\n"
                 "  --stop-at S: stop after S s of simulated time and write the outputs as they are then\n"
-                "  (the map of a moment of the tour; the run counts as unfinished)");
-      return 0;
+                "  (the map of a moment of the tour; the run counts as unfinished)\n"
+                "exit: 0 done; 1 the outputs are written but the tour or the exploration did not finish\n"
+                "  or the robot touched a wall (summary.json: tour_finished, exploration_complete,\n"
+                "  collisions); 64 usage; 65 bad world or tour file; 70 internal error; 78 config or\n"
+                "  an output that cannot be written");
+      return kExitOk;
     } else {
       std::fprintf(stderr, "sim-tour: unknown argument '%s' (see --help)\n", a.c_str());
-      return 2;
+      return kExitUsage;
     }
   }
   if (explore) {
     if (out_arg.empty()) {
       std::fputs("sim-tour: --explore needs --out (see --help)\n", stderr);
-      return 2;
+      return kExitUsage;
     }
     return run_explore(world_arg.empty() ? "corridors" : world_arg, out_arg, config_arg, seed, stop_at_s,
                        patrol_until_s, explorer_arg, pure_area, verbose, skew);
   }
   if (tour_arg.empty() || out_arg.empty()) {
     std::fputs("sim-tour: --tour and --out are required (see --help)\n", stderr);
-    return 2;
+    return kExitUsage;
   }
   try {
     const auto wall0 = std::chrono::steady_clock::now();
@@ -291,11 +332,11 @@ int main(int argc, char** argv) {
     }
 
     const fs::path out = out_arg;
-    fs::create_directories(out);
+    make_out_dir(out);
     if (!scan_log_arg.empty()) {
       // Per-scan diagnostics beside the contract's outputs (errors against the truth, the solve).
       std::FILE* f = std::fopen(scan_log_arg.c_str(), "w");
-      if (f == nullptr) throw std::runtime_error("cannot write " + scan_log_arg);
+      if (f == nullptr) throw OutputError("cannot write " + scan_log_arg);
       std::fputs("t_s,distance_m,true_x,true_y,true_th,pos_err_m,heading_err_deg,matched,matched_points,"
                  "degenerate_dims,residual_rms_m,quality,status,rot_scale,rot_per_m,trans_scale,observed,added,extended,merged,pruned,reshaped\n", f);
       for (const auto& s : r.samples)
@@ -309,7 +350,7 @@ int main(int argc, char** argv) {
     std::string err;
     {
       host::io::EventLog events;
-      if (!events.open(out / "events.log", err)) throw std::runtime_error(err);
+      if (!events.open(out / "events.log", err)) throw OutputError(err);
       events.event(0.0, "started sim tour " + tour_path.string() + " in " + world_path.string() + " with " +
                             config_file.string() + ", seed " + std::to_string(seed) +
                             (map_from_truth ? ", localizing against a map made from the true poses" : ""));
@@ -349,6 +390,7 @@ int main(int argc, char** argv) {
       s.extra["max_heading_err_deg"] = r.max_heading_err_deg;
       s.extra["final_pos_err_m"] = r.final_pos_err_m;
       s.extra["collisions"] = r.collided ? 1 : 0;
+      s.extra["tour_finished"] = r.tour_finished;
       s.extra["exploration_complete"] = false;
       s.extra["kidnaps"] = 0;
       s.extra["relocalized"] = 0;
@@ -358,7 +400,7 @@ int main(int argc, char** argv) {
       s.extra["map_from_truth"] = map_from_truth;
       s.extra["config"] = config_file.string();
       s.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
-      if (!host::io::write_summary_json(out / "summary.json", s, err)) throw std::runtime_error(err);
+      if (!host::io::write_summary_json(out / "summary.json", s, err)) throw OutputError(err);
     }
     std::printf("%s: distance_m %.1f scans %zu ate_rmse_m %.4f odom_ate_rmse_m %.3f max_pos_err_m %.3f "
                 "max_heading_err_deg %.2f final_pos_err_m %.3f prediction_only %llu features %d odometry_scale %.4f rotation_scale %.4f rotation_per_m %.4f ate_aligned_rmse_m %.4f ate_alignment_deg %.3f online_ate_rmse_m %.4f online_max_heading_err_deg %.2f loop_edges %llu loop_optimizations %llu%s\n",
@@ -368,9 +410,25 @@ int main(int argc, char** argv) {
                 r.ate_aligned_rmse_m, r.ate_alignment_deg, r.online_ate_rmse_m, r.online_max_heading_err_deg,
                 static_cast<unsigned long long>(r.loop_edges), static_cast<unsigned long long>(r.optimizations),
                 r.collided ? " COLLIDED" : "");
-    return r.tour_finished && !r.collided ? 0 : 1;
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "sim-tour: %s\n", e.what());
-    return 1;
+    return r.tour_finished && !r.collided ? kExitOk : kExitUnfinished;
+  } catch (const hil::WorldError& e) {
+    return report(e.what(), kExitData);
+  } catch (const host::ConfigError& e) {
+    return report(e.what(), kExitConfig);
+  } catch (const OutputError& e) {
+    return report(e.what(), kExitConfig);
   }
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    return run(argc, argv);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "sim-tour: internal error: %s\n", e.what());
+  } catch (...) {
+    std::fputs("sim-tour: internal error: an unknown exception\n", stderr);
+  }
+  return kExitInternal;
 }

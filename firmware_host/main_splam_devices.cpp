@@ -2,19 +2,26 @@
 // number and firmware, the last three from SCIP VV (the USB serial string can be missing).
 //   splam-devices [--probe NODE]... [--serial-only] [--sysfs DIR] [--dev DIR] [--no-libusb] [--watch SECONDS]
 // --probe asks a given node directly (a pty of urg-sim, a /dev/hokuyo-* link). --serial-only prints
-// just the VV serial of each probed node (the udev rule's PROGRAM; exit 1 if it cannot be read).
-// With no device it says so and exits 0; exit 1 only for bad arguments.
+// just the VV serial of each probed node (the udev rule's PROGRAM).
+// Exit codes (firmware_host/common/exit_codes.hpp): 0 ok, also with no device (it says so);
+// 64 usage; 69 a probed node whose serial cannot be read (--serial-only); 70 internal.
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <exception>
 #include <string>
 #include <vector>
 
 #include "drivers/usb/usb_discovery.hpp"
+#include "firmware_host/common/exit_codes.hpp"
 
 namespace {
 
 using namespace splam::drivers::usb;
+using splam::host::kExitDevice;
+using splam::host::kExitInternal;
+using splam::host::kExitOk;
+using splam::host::kExitUsage;
 
 void print_identity(const std::string& node, const UsbSerialDevice* usb) {
   UrgIdentity id;
@@ -34,12 +41,10 @@ int usage(const char* why) {
                "splam-devices: %s\nusage: splam-devices [--probe NODE]... [--serial-only] [--sysfs DIR] [--dev DIR] [--no-libusb] "
                "[--watch SECONDS]\n",
                why);
-  return 1;
+  return kExitUsage;
 }
 
-}  // namespace
-
-int main(int argc, char** argv) {
+int run(int argc, char** argv) {
   DiscoveryRoots roots;
   std::vector<std::string> probes;
   bool use_libusb = true;
@@ -54,11 +59,11 @@ int main(int argc, char** argv) {
     else if (a == "--no-libusb") use_libusb = false;
     else if (a == "--serial-only") serial_only = true;
     else if (a == "--watch" && has_value) watch_s = std::atof(argv[++i]);
-    else if (a == "--help" || a == "-h") { usage("help"); return 0; }
+    else if (a == "--help" || a == "-h") { usage("help"); return kExitOk; }
     else return usage(("unknown or incomplete argument " + a).c_str());
   }
   if (!probes.empty()) {
-    int rc = 0;
+    int rc = kExitOk;
     for (const auto& p : probes) {
       if (!serial_only) {
         print_identity(p, nullptr);
@@ -70,7 +75,7 @@ int main(int argc, char** argv) {
         std::printf("%s\n", id.serial.c_str());
       } else {
         std::fprintf(stderr, "splam-devices: %s\n", err.empty() ? "no serial in VV" : err.c_str());
-        rc = 1;
+        rc = kExitDevice;
       }
     }
     return rc;
@@ -109,5 +114,18 @@ int main(int argc, char** argv) {
       ev.clear();
     }
   }
-  return 0;
+  return kExitOk;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    return run(argc, argv);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "splam-devices: internal error: %s\n", e.what());
+  } catch (...) {
+    std::fputs("splam-devices: internal error: an unknown exception\n", stderr);
+  }
+  return kExitInternal;
 }

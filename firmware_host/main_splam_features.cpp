@@ -6,9 +6,13 @@
 // The extractor's settings are the [features] of config/splamd.toml for a SCIP reply (the robot's
 // URG-04LX) and of config/carmen.toml for a CARMEN log (the logs' SICK lasers; its [carmen] reads
 // the log), as splam-offline uses them; --config FILE takes them from FILE instead.
+// Exit codes (firmware_host/common/exit_codes.hpp): 0 ok, 64 usage, 65 the scan file (missing,
+// unreadable, malformed, no such index, a bad geometry), 70 internal, 78 the config, or an output
+// (--svg, --json) that cannot be written (as splamd's output folder).
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <exception>
 #include <fstream>
 #include <memory>
 #include <string>
@@ -17,6 +21,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/features/feature_extractor.hpp"
+#include "firmware_host/common/exit_codes.hpp"
 #include "firmware_host/common/paths.hpp"
 #include "firmware_host/config/config.hpp"
 #include "firmware_host/features/scan_source.hpp"
@@ -25,6 +30,10 @@
 namespace {
 
 using splam::core::Vec2;
+using splam::host::kExitConfig;
+using splam::host::kExitData;
+using splam::host::kExitInternal;
+using splam::host::kExitUsage;
 
 const char* kind_name(splam::core::FeatureKind k) { return k == splam::core::FeatureKind::kLine ? "line" : "curve"; }
 const char* end_name(splam::core::EndKind k) {
@@ -39,7 +48,7 @@ const char* end_name(splam::core::EndKind k) {
 int usage(const char* why) {
   if (why) std::fprintf(stderr, "splam-features: %s\n", why);
   std::fprintf(stderr, "usage: splam-features --scan FILE [--index N] [--svg OUT] [--json OUT] [--config FILE]\n");
-  return 2;
+  return kExitUsage;
 }
 
 std::vector<Vec2> samples_of(const splam::core::BSpline2& c, double step_m) {
@@ -48,9 +57,7 @@ std::vector<Vec2> samples_of(const splam::core::BSpline2& c, double step_m) {
   return out;
 }
 
-}  // namespace
-
-int main(int argc, char** argv) {
+int run(int argc, char** argv) {
   std::string scan_path, svg_path, json_path, config_arg;
   int index = 0;
   for (int i = 1; i < argc; ++i) {
@@ -58,7 +65,7 @@ int main(int argc, char** argv) {
     auto value = [&](const char* name) -> const char* {
       if (i + 1 >= argc) {
         std::fprintf(stderr, "splam-features: %s needs a value\n", name);
-        std::exit(2);
+        std::exit(kExitUsage);
       }
       return argv[++i];
     };
@@ -81,7 +88,7 @@ int main(int argc, char** argv) {
   sf::ScanFileKind kind = sf::ScanFileKind::kScip;
   if (!sf::scan_file_kind(scan_path, kind, error)) {
     std::fprintf(stderr, "splam-features: %s\n", error.c_str());
-    return 1;
+    return kExitData;
   }
   // The config for the laser the file comes from, found as the other executables find theirs.
   const std::filesystem::path config_file =
@@ -96,7 +103,7 @@ int main(int argc, char** argv) {
       config_used = config_file.string();
     } catch (const splam::host::ConfigError& e) {
       std::fprintf(stderr, "splam-features: %s\n", e.what());
-      return 2;
+      return kExitConfig;
     }
   } else {
     std::fprintf(stderr, "splam-features: %s not found: built-in defaults apply\n", config_file.string().c_str());
@@ -106,7 +113,7 @@ int main(int argc, char** argv) {
   sf::ScanFileInfo info;
   if (!sf::load_scan_file(scan_path, index, *scan, info, error, cfg.carmen)) {
     std::fprintf(stderr, "splam-features: %s\n", error.c_str());
-    return 1;
+    return kExitData;
   }
   splam::core::FeatureExtractor fx(cfg.features);
   auto fs = std::make_unique<splam::core::FeatureSet>();
@@ -116,7 +123,7 @@ int main(int argc, char** argv) {
   if (status == splam::core::ExtractStatus::kBadGeometry) {
     std::fprintf(stderr, "splam-features: %s: scan %d has a bad geometry (%u beams, step %g rad)\n",
                  scan_path.c_str(), index, scan->beam_count, scan->geometry.angle_step_rad);
-    return 1;
+    return kExitData;
   }
   int valid = 0, covered = 0;
   {
@@ -167,7 +174,7 @@ int main(int argc, char** argv) {
     out << doc.dump(1) << "\n";
     if (!out) {
       std::fprintf(stderr, "splam-features: %s: cannot write\n", json_path.c_str());
-      return 1;
+      return kExitConfig;
     }
   }
 
@@ -208,8 +215,21 @@ int main(int argc, char** argv) {
       svg.save(svg_path);
     } catch (const std::exception& e) {
       std::fprintf(stderr, "splam-features: %s\n", e.what());
-      return 1;
+      return kExitConfig;
     }
   }
   return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    return run(argc, argv);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "splam-features: internal error: %s\n", e.what());
+  } catch (...) {
+    std::fputs("splam-features: internal error: an unknown exception\n", stderr);
+  }
+  return kExitInternal;
 }

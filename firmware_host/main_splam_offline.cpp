@@ -1,6 +1,9 @@
 // splam-offline: runs the core localizer over a CARMEN log and writes the run outputs.
 //   splam-offline --carmen LOG[.gz] --out DIR [--config FILE] [options]
 // See --help. Defaults work on every log in ../shared/data/carmen/ (no per-log tuning).
+// Exit codes (firmware_host/common/exit_codes.hpp): 0 ok, 64 usage, 65 the log (missing, unreadable,
+// refused for its share of malformed lines, no laser line) or the relations file, 70 internal,
+// 78 the config, or an output folder that cannot be written (as splamd's).
 #include <unistd.h>
 
 #include <charconv>
@@ -9,9 +12,11 @@
 #include <optional>
 #include <cstdio>
 #include <cstdlib>
+#include <exception>
 #include <string>
 #include <vector>
 
+#include "firmware_host/common/exit_codes.hpp"
 #include "firmware_host/common/paths.hpp"
 #include "firmware_host/config/config.hpp"
 #include "firmware_host/eval/offline.hpp"
@@ -35,7 +40,9 @@ void usage(std::FILE* f) {
       "                              default) or localize from its odometry\n"
       "  --relations FILE            score the run against a relations file and print the figures\n"
       "  --max-scans N               stop after N scans\n"
-      "  --no-progress               no progress line even on a terminal\n",
+      "  --no-progress               no progress line even on a terminal\n"
+      "exit: 0 ok, 64 usage, 65 bad log or relations file (a log is refused past [carmen]\n"
+      "  max_bad_line_share of malformed lines), 70 internal error, 78 config or output folder\n",
       f);
 }
 
@@ -44,9 +51,7 @@ bool parse_double(const std::string& s, double& v) {
   return ec == std::errc() && p == s.data() + s.size();
 }
 
-}  // namespace
-
-int main(int argc, char** argv) {
+int run(int argc, char** argv) {
   using namespace splam::host;
   eval::OfflineOptions opt;
   std::string relations;
@@ -69,36 +74,36 @@ int main(int argc, char** argv) {
       usage(stdout);
       return 0;
     } else if (a == "--carmen") {
-      if (!(v = value(i, "--carmen"))) return 2;
+      if (!(v = value(i, "--carmen"))) return kExitUsage;
       opt.log = *v;
     } else if (a == "--out") {
-      if (!(v = value(i, "--out"))) return 2;
+      if (!(v = value(i, "--out"))) return kExitUsage;
       opt.out_dir = *v;
     } else if (a == "--config") {
-      if (!(v = value(i, "--config"))) return 2;
+      if (!(v = value(i, "--config"))) return kExitUsage;
       opt.config_source = *v;
     } else if (a == "--beam-angles") {
-      if (!(v = value(i, "--beam-angles"))) return 2;
+      if (!(v = value(i, "--beam-angles"))) return kExitUsage;
       if (*v == "carmen")
         flag_angles = io::BeamAngleConvention::kCarmenStep;
       else if (*v == "even")
         flag_angles = io::BeamAngleConvention::kEvenSpread;
       else {
         std::fprintf(stderr, "splam-offline: --beam-angles takes carmen or even, not '%s'\n", v->c_str());
-        return 2;
+        return kExitUsage;
       }
     } else if (a == "--no-return") {
-      if (!(v = value(i, "--no-return"))) return 2;
+      if (!(v = value(i, "--no-return"))) return kExitUsage;
       if (!parse_double(*v, d) || d <= 0) {
         std::fprintf(stderr, "splam-offline: --no-return needs a positive number of metres, not '%s'\n", v->c_str());
-        return 2;
+        return kExitUsage;
       }
       flag_no_return = d;
     } else if (a == "--laser-offset") {
-      if (!(v = value(i, "--laser-offset"))) return 2;
+      if (!(v = value(i, "--laser-offset"))) return kExitUsage;
       if (!parse_double(*v, d) || std::abs(d) > 2.0) {
         std::fprintf(stderr, "splam-offline: --laser-offset needs metres in [-2, 2], not '%s'\n", v->c_str());
-        return 2;
+        return kExitUsage;
       }
       flag_offset = d;
     } else if (a == "--known-poses") {
@@ -106,13 +111,13 @@ int main(int argc, char** argv) {
     } else if (a == "--odometry") {
       opt.known_poses = false;
     } else if (a == "--relations") {
-      if (!(v = value(i, "--relations"))) return 2;
+      if (!(v = value(i, "--relations"))) return kExitUsage;
       relations = *v;
     } else if (a == "--max-scans") {
-      if (!(v = value(i, "--max-scans"))) return 2;
+      if (!(v = value(i, "--max-scans"))) return kExitUsage;
       if (!parse_double(*v, d) || d < 1) {
         std::fprintf(stderr, "splam-offline: --max-scans needs a positive count, not '%s'\n", v->c_str());
-        return 2;
+        return kExitUsage;
       }
       opt.max_scans = static_cast<std::uint64_t>(d);
     } else if (a == "--no-progress") {
@@ -120,13 +125,13 @@ int main(int argc, char** argv) {
     } else {
       std::fprintf(stderr, "splam-offline: unknown argument '%s'\n", a.c_str());
       usage(stderr);
-      return 2;
+      return kExitUsage;
     }
   }
   if (opt.log.empty() || opt.out_dir.empty()) {
     std::fputs("splam-offline: --carmen LOG and --out DIR are required\n", stderr);
     usage(stderr);
-    return 2;
+    return kExitUsage;
   }
   opt.progress = progress && ::isatty(STDERR_FILENO);
 
@@ -147,7 +152,7 @@ int main(int argc, char** argv) {
       opt.config_source = config_file.string();
     } catch (const ConfigError& e) {
       std::fprintf(stderr, "splam-offline: %s\n", e.what());
-      return 2;
+      return kExitConfig;
     }
   }
   if (flag_angles) opt.carmen.angles = *flag_angles;
@@ -157,7 +162,7 @@ int main(int argc, char** argv) {
   eval::OfflineResult res;
   if (!eval::run_offline(opt, res)) {
     std::fprintf(stderr, "splam-offline: %s\n", res.error.c_str());
-    return 1;
+    return res.failure == eval::OfflineResult::Failure::kOutput ? kExitConfig : kExitData;
   }
   const auto& s = res.summary;
   if (res.known_poses) std::puts("mapping from the log's given poses (GMapping-corrected log: no raw odometry)");
@@ -176,9 +181,22 @@ int main(int argc, char** argv) {
     std::string error;
     if (!eval::load_relations(relations, rel, error)) {
       std::fprintf(stderr, "splam-offline: %s\n", error.c_str());
-      return 1;
+      return kExitData;
     }
     std::fputs(eval::format_relations(eval::evaluate_relations(res.estimate, rel)).c_str(), stdout);
   }
   return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    return run(argc, argv);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "splam-offline: internal error: %s\n", e.what());
+  } catch (...) {
+    std::fputs("splam-offline: internal error: an unknown exception\n", stderr);
+  }
+  return splam::host::kExitInternal;
 }

@@ -1,15 +1,19 @@
 // splam-world-demo: loads a world, drives a simulated URG-04LX along a path through it (a tour
 // from config/tours, or a wander when the world has none), ray-casting every scan, and draws
 // DIR/world.svg with the walls, the path, some of the beams and their hits.
+// Exit codes (firmware_host/common/exit_codes.hpp): 0 ok, 64 usage, 65 the world or tour file
+// missing or malformed, 70 internal, 78 DIR/world.svg cannot be written (as splamd's output folder).
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <exception>
 #include <filesystem>
 #include <numbers>
 #include <string>
 #include <vector>
 
+#include "firmware_host/common/exit_codes.hpp"
 #include "firmware_host/common/paths.hpp"
 #include "firmware_host/svg/svg_writer.hpp"
 #include "hil_mocks/world/free_space.hpp"
@@ -21,6 +25,11 @@ namespace {
 using splam::core::Pose2;
 using splam::core::Vec2;
 using splam::hil::World;
+using splam::host::kExitConfig;
+using splam::host::kExitData;
+using splam::host::kExitInternal;
+using splam::host::kExitOk;
+using splam::host::kExitUsage;
 namespace fs = std::filesystem;
 
 constexpr double kPi = std::numbers::pi;
@@ -78,9 +87,7 @@ struct DrawnScan {
   std::vector<double> range_m;  // < 0: no return
 };
 
-}  // namespace
-
-int main(int argc, char** argv) {
+int run(int argc, char** argv) {
   fs::path out_dir, world_file, tour_file;
   double spacing_m = 0.05;
   for (int i = 1; i < argc; ++i) {
@@ -88,7 +95,7 @@ int main(int argc, char** argv) {
     auto value = [&]() -> std::string {
       if (i + 1 >= argc) {
         std::fprintf(stderr, "splam-world-demo: %s needs a value\n", a.c_str());
-        std::exit(2);
+        std::exit(kExitUsage);
       }
       return argv[++i];
     };
@@ -98,16 +105,16 @@ int main(int argc, char** argv) {
     else if (a == "--scan-spacing-m") spacing_m = std::atof(value().c_str());
     else if (a == "-h" || a == "--help") {
       usage();
-      return 0;
+      return kExitOk;
     } else {
       std::fprintf(stderr, "splam-world-demo: unknown argument %s\n", a.c_str());
       usage();
-      return 2;
+      return kExitUsage;
     }
   }
   if (out_dir.empty() || !(spacing_m > 0.0)) {
     usage();
-    return 2;
+    return kExitUsage;
   }
   if (world_file.empty()) world_file = splam::host::config_path("worlds/corridors.json");
 
@@ -245,13 +252,31 @@ int main(int argc, char** argv) {
     svg.legend("hits", hit, Mark::kDot);
     svg.legend("laser poses drawn", laser, Mark::kDot);
     svg.legend("start", start, Mark::kDot);
-    fs::create_directories(out_dir);
     const fs::path svg_path = out_dir / "world.svg";
-    svg.save(svg_path);
+    try {
+      fs::create_directories(out_dir);
+      svg.save(svg_path);
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "splam-world-demo: %s\n", e.what());
+      return kExitConfig;
+    }
     std::printf("wrote %s (%zu drawn scans)%s\n", svg_path.string().c_str(), drawn.size(), sink < 0 ? "" : "");
-    return 0;
-  } catch (const std::exception& e) {
+    return kExitOk;
+  } catch (const splam::hil::WorldError& e) {  // the world or the tour file
     std::fprintf(stderr, "splam-world-demo: %s\n", e.what());
-    return 1;
+    return kExitData;
   }
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    return run(argc, argv);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "splam-world-demo: internal error: %s\n", e.what());
+  } catch (...) {
+    std::fputs("splam-world-demo: internal error: an unknown exception\n", stderr);
+  }
+  return kExitInternal;
 }

@@ -56,10 +56,12 @@ bool run_offline(const OfflineOptions& opt, OfflineResult& res) {
   const auto wall0 = std::chrono::steady_clock::now();
   res = OfflineResult{};
   io::CarmenReader reader(opt.carmen);
-  if (!reader.open(opt.log)) {
-    res.error = reader.error();
+  auto fail = [&res](OfflineResult::Failure why, std::string error) {
+    res.failure = why;
+    res.error = std::move(error);
     return false;
-  }
+  };
+  if (!reader.open(opt.log)) return fail(OfflineResult::Failure::kLog, reader.error());
   res.known_poses = opt.known_poses.value_or(looks_gmapping_corrected(opt.log));
   std::error_code ec;
   const std::uintmax_t file_size = fs::file_size(opt.log, ec);
@@ -67,11 +69,11 @@ bool run_offline(const OfflineOptions& opt, OfflineResult& res) {
   io::EventLog events;
   if (!opt.out_dir.empty()) {
     fs::create_directories(opt.out_dir, ec);
-    if (ec) {
-      res.error = "cannot create output folder " + opt.out_dir.string() + ": " + ec.message();
-      return false;
-    }
-    if (!events.open(opt.out_dir / "events.log", res.error)) return false;
+    if (ec)
+      return fail(OfflineResult::Failure::kOutput,
+                  "cannot create output folder " + opt.out_dir.string() + ": " + ec.message());
+    std::string err;
+    if (!events.open(opt.out_dir / "events.log", err)) return fail(OfflineResult::Failure::kOutput, err);
   }
   auto note = [&](double t_s, const std::string& text) {
     res.notes.push_back(text);
@@ -225,10 +227,11 @@ bool run_offline(const OfflineOptions& opt, OfflineResult& res) {
   if (tty) std::fputc('\n', stderr);
   res.issues = reader.issue_count();
   for (const auto& is : reader.issues()) note(last_t, "malformed line: " + is.to_string());
-  if (scans == 0 || !loc) {
-    res.error = opt.log.string() + ": no FLASER or ROBOTLASER1 lines";
-    return false;
+  if (reader.refused()) {  // events.log says so; no other output of a refused log
+    note(last_t, "refused: " + reader.error());
+    return fail(OfflineResult::Failure::kLog, reader.error());
   }
+  if (scans == 0 || !loc) return fail(OfflineResult::Failure::kLog, opt.log.string() + ": no FLASER or ROBOTLASER1 lines");
   if (learn_latency && !res.known_poses) {
     char buf[160];
     std::snprintf(buf, sizeof buf, "laser latency learnt from %d localized scan pairs: %.2f s", latency.pairs(),
@@ -295,19 +298,13 @@ bool run_offline(const OfflineOptions& opt, OfflineResult& res) {
       ok = io::write_map_svg(opt.out_dir / "map.svg", splines, layers, err) &&
            io::write_occupancy_map(opt.out_dir / "map", splines, est_poses, io::OccupancyParams{}, err);
     }
-    if (!ok) {
-      res.error = err;
-      return false;
-    }
+    if (!ok) return fail(OfflineResult::Failure::kOutput, err);
     s.wall_s = seconds_since(wall0);
     char buf[200];
     std::snprintf(buf, sizeof buf, "finished: %llu scans, %d features, %.0fx real time",
                   static_cast<unsigned long long>(scans), s.features, res.realtime_factor);
     note(last_t, buf);
-    if (!io::write_summary_json(opt.out_dir / "summary.json", s, err)) {
-      res.error = err;
-      return false;
-    }
+    if (!io::write_summary_json(opt.out_dir / "summary.json", s, err)) return fail(OfflineResult::Failure::kOutput, err);
   } else {
     s.wall_s = seconds_since(wall0);
   }

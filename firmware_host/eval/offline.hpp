@@ -36,7 +36,11 @@ struct OfflineOptions {
 };
 
 struct OfflineResult {
+  // What made the run fail (splam-offline's exit code): the log (missing, unreadable, refused for
+  // its share of malformed lines, no laser line) or the output folder (cannot be created or written).
+  enum class Failure { kNone, kLog, kOutput };
   std::string error;                // set when the run failed
+  Failure failure = Failure::kNone;
   io::RunSummary summary;
   bool known_poses = false;
   double laser_offset_x_m = 0.0;
@@ -55,7 +59,10 @@ struct OfflineResult {
 /// the file name).
 bool looks_gmapping_corrected(const std::filesystem::path& log);
 
-/// Runs the localizer over the log and, when out_dir is set, writes the run-output files.
+/// Runs the localizer over the log and, when out_dir is set, writes the run-output files. False
+/// with error and failure set when it fails; a log refused for its malformed lines
+/// (CarmenSettings::max_bad_line_share) leaves events.log (its notes, the malformed lines, the
+/// refusal) and no other output.
 bool run_offline(const OfflineOptions& options, OfflineResult& result);
 
 }  // namespace splam::host::eval

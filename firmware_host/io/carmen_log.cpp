@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <charconv>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <numbers>
 
@@ -85,7 +86,8 @@ bool CarmenReader::open(const std::filesystem::path& path) {
   path_ = path;
   error_.clear();
   issues_.clear();
-  issue_count_ = line_number_ = offset_ = line_offset_ = 0;
+  issue_count_ = bad_lines_ = last_bad_line_ = line_number_ = offset_ = line_offset_ = 0;
+  refused_ = end_checked_ = false;
   flaser_count_ = odom_count_ = laser_count_ = 0;
   offset_from_param_ = false;
   read_error_ = false;
@@ -145,6 +147,10 @@ void CarmenReader::tokenize() {
 
 void CarmenReader::issue(const std::string& message) {
   ++issue_count_;
+  if (bad_lines_ == 0 || last_bad_line_ != line_number_) {  // a line's issues count once
+    ++bad_lines_;
+    last_bad_line_ = line_number_;
+  }
   if (issues_.size() < kMaxIssues) issues_.push_back({path_.string(), line_number_, message});
 }
 
@@ -348,32 +354,54 @@ bool CarmenReader::parse_param(CarmenRecord& out) {
 }
 
 bool CarmenReader::next(CarmenRecord& out) {
-  if (file_ == nullptr) return false;
+  if (file_ == nullptr || refused_) return false;
   while (read_line()) {
     ++line_number_;
-    tokenize();
-    if (tokens_.empty()) continue;
-    const std::string_view head(line_.data() + tokens_[0][0], tokens_[0][1] - tokens_[0][0]);
-    if (head.front() == '#') continue;
-    bool ok = false;
-    out.pose_fields_begin = out.pose_fields_end = 0;
-    if (head == "FLASER")
-      ok = parse_flaser(out);
-    else if (head == "ODOM")
-      ok = parse_odom(out);
-    else if (head == "ROBOTLASER1")
-      ok = parse_robotlaser(out);
-    else if (head == "PARAM")
-      ok = parse_param(out);
-    else
-      continue;  // other messages (NEFF, SYNC, RLASER, TRUEPOS, ...) are not used
-    if (!ok) continue;
+    const bool got = parse_line(out);
+    // The share is checked at every line once enough have been read, before the line's record is
+    // handed out: a refused log gives nothing more.
+    if (line_number_ >= kMinLinesForShare && check_share()) return false;
+    if (!got) continue;
     out.line_number = line_number_;
     out.line_offset = line_offset_;
     out.line_length = static_cast<std::uint32_t>(line_.size());
     return true;
   }
+  if (!end_checked_) {  // the end: the whole log's share, a short log's too
+    end_checked_ = true;
+    check_share();
+  }
   return false;
+}
+
+bool CarmenReader::parse_line(CarmenRecord& out) {
+  tokenize();
+  if (tokens_.empty()) return false;
+  const std::string_view head(line_.data() + tokens_[0][0], tokens_[0][1] - tokens_[0][0]);
+  if (head.front() == '#') return false;
+  out.pose_fields_begin = out.pose_fields_end = 0;
+  if (head == "FLASER") return parse_flaser(out);
+  if (head == "ODOM") return parse_odom(out);
+  if (head == "ROBOTLASER1") return parse_robotlaser(out);
+  if (head == "PARAM") return parse_param(out);
+  return false;  // other messages (NEFF, SYNC, RLASER, TRUEPOS, ...) are not used
+}
+
+bool CarmenReader::check_share() {
+  if (refused_) return true;
+  if (bad_lines_ == 0) return false;
+  const std::uint64_t lines = std::max(line_number_, bad_lines_);  // a read error before any line
+  const double share = static_cast<double>(bad_lines_) / static_cast<double>(lines);
+  if (!(share > settings_.max_bad_line_share)) return false;
+  refused_ = true;
+  char buf[200];
+  std::snprintf(buf, sizeof buf, "%llu of %llu lines malformed (%.1f %%), more than max_bad_line_share %g",
+                static_cast<unsigned long long>(bad_lines_), static_cast<unsigned long long>(lines), 100.0 * share,
+                settings_.max_bad_line_share);
+  error_ = path_.string() + ": " + buf;
+  if (!issues_.empty())
+    error_ += "; first at line " + std::to_string(issues_.front().line_number) + ": " + issues_.front().message;
+  return true;
 }
 
 }  // namespace splam::host::io

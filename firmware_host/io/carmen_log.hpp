@@ -48,6 +48,10 @@ struct CarmenSettings {
   // mode from two 1 deg sweeps one revolution apart): the odd beams' delay (0 = one sweep).
   double half_degree_interlace_s = 0.0;
   std::optional<double> laser_offset_x_m;    // nullopt: PARAM line, else file name
+  // A log whose malformed lines are more than this share of the lines read is refused (next()
+  // returns false, error() says why): checked at every line once kMinLinesForShare lines have been
+  // read (a few bad lines at the start do not refuse a log), and at the end. 1: never refused.
+  double max_bad_line_share = 0.05;
 };
 
 /// The offset along x the data README gives for a log, from its file name (0 when unknown).
@@ -101,14 +105,22 @@ class CarmenReader {
   /// Opens a log; false (and error()) when it cannot be read.
   bool open(const std::filesystem::path& path);
   /// The next FLASER/ROBOTLASER1/ODOM/PARAM record; false at the end. Malformed lines are recorded in
-  /// issues() and skipped.
+  /// issues() and skipped; past settings().max_bad_line_share of them the log is refused: false
+  /// from then on, refused() and error() ("LOG: 412 of 2000 lines malformed (20.6 %), more than
+  /// max_bad_line_share 0.05; first at line 17: <message>").
   bool next(CarmenRecord& out);
   void close();
 
+  /// Why open() failed, or why the log was refused.
   const std::string& error() const { return error_; }
+  /// True once the log has been refused for its share of malformed lines.
+  bool refused() const { return refused_; }
   const std::vector<CarmenIssue>& issues() const { return issues_; }  // first kMaxIssues kept
   std::uint64_t issue_count() const { return issue_count_; }
+  /// Lines with at least one issue (a line's issues count once), the numerator of the share.
+  std::uint64_t bad_line_count() const { return bad_lines_; }
   static constexpr std::size_t kMaxIssues = 200;
+  static constexpr std::uint64_t kMinLinesForShare = 200;
 
   /// The laser offset in force and where it came from ("given", "PARAM", "file name").
   double laser_offset_x_m() const { return laser_offset_x_m_; }
@@ -127,6 +139,11 @@ class CarmenReader {
   bool read_line();
   void tokenize();
   void issue(const std::string& message);
+  /// One line into `out`; false for a line that gives no record (skipped or malformed).
+  bool parse_line(CarmenRecord& out);
+  /// Refuses the log (refused(), error()) when its malformed lines are past the share; true when
+  /// refused.
+  bool check_share();
   bool parse_flaser(CarmenRecord& out);
   bool parse_robotlaser(CarmenRecord& out);
   bool parse_odom(CarmenRecord& out);
@@ -144,6 +161,10 @@ class CarmenReader {
   std::vector<std::array<std::uint32_t, 2>> tokens_;  // [begin, end) into line_
   std::vector<CarmenIssue> issues_;
   std::uint64_t issue_count_ = 0;
+  std::uint64_t bad_lines_ = 0;
+  std::uint64_t last_bad_line_ = 0;  // line_number_ of the last line counted in bad_lines_
+  bool refused_ = false;
+  bool end_checked_ = false;
   std::uint64_t line_number_ = 0;
   std::uint64_t offset_ = 0;
   std::uint64_t line_offset_ = 0;

@@ -15,6 +15,7 @@ void read_section(TableReader& t, io::CarmenSettings& out) {
   t.get("laser_latency_s", out.laser_latency_s, 0.0, 1.0);
   t.get("laser_latency_max_s", out.laser_latency_max_s, 0.0, 0.6);
   t.get("half_degree_interlace_s", out.half_degree_interlace_s, 0.0, 0.1);
+  t.get("max_bad_line_share", out.max_bad_line_share, 0.0, 1.0);
   double fov_deg = out.fov_rad * 180.0 / std::numbers::pi;
   t.get("fov_deg", fov_deg, 1.0, 360.0);
   out.fov_rad = fov_deg * std::numbers::pi / 180.0;

@@ -5,7 +5,11 @@
 #include <fstream>
 #include <numbers>
 #include <random>
+#include <string>
+#include <sys/wait.h>
+#include <unistd.h>
 
+#include "firmware_host/common/exit_codes.hpp"
 #include "firmware_host/eval/relations.hpp"
 #include "tests/support/shared_data.hpp"
 
@@ -127,4 +131,45 @@ TEST_CASE("splam-eval prints the relation figures of ACES", "[host][eval][data]"
   CHECK(::pclose(pipe) == 0);
   CHECK(out.rfind("relations 1279 used 1279\nall trans_m 0.549", 0) == 0);
   CHECK(out.find("\nlocal trans_m 0.033") != std::string::npos);
+}
+
+TEST_CASE("splam-eval exit codes: usage 64, a missing or malformed log or relations file 65", "[host][eval]") {
+  const fs::path exe = splam::test::binary_dir() / "bin" / "splam-eval";
+  REQUIRE(fs::exists(exe));
+  const fs::path dir = fs::temp_directory_path() / ("splam_test_eval_exit_" + std::to_string(::getpid()));
+  fs::create_directories(dir);
+  {
+    std::ofstream clf(dir / "ten.clf");
+    for (int i = 0; i < 10; ++i)
+      clf << "FLASER 3 1.0 1.0 1.0 0 0 0 " << 0.1 * i << " 0 0 " << i << ".0 h " << i << ".0\n";
+    std::ofstream bad_clf(dir / "bad.clf");
+    bad_clf << "FLASER 3 1.0 1.0 1.0 0 0 0 0 0 0 1.0 h 1.0\nFLASER 3 1.0 abc\n";
+    std::ofstream rel(dir / "ok.relations");
+    rel << "1.0 3.0 0.2 0 0 0 0 0\n";
+    std::ofstream bad_rel(dir / "bad.relations");
+    bad_rel << "1.0 3.0 zero\n";
+    std::ofstream far(dir / "far.relations");
+    far << "100.0 103.0 0.2 0 0 0 0 0\n";
+  }
+  auto run = [&](const std::string& args) {
+    const int st = std::system((exe.string() + " " + args + " > " + (dir / "out.txt").string() + " 2>&1").c_str());
+    return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  };
+  const std::string clf = (dir / "ten.clf").string();
+  CHECK(run("relations " + clf + " " + (dir / "ok.relations").string()) == splam::host::kExitOk);
+  CHECK(run("--help") == splam::host::kExitOk);
+  for (const std::string args : {std::string(""), std::string("score a b"), "relations " + clf,
+                                 "relations " + clf + " " + (dir / "ok.relations").string() + " --slot gps"}) {
+    INFO(args);
+    CHECK(run(args) == splam::host::kExitUsage);
+  }
+  for (const std::string args : {"relations " + (dir / "absent.clf").string() + " " + (dir / "ok.relations").string(),
+                                 "relations " + (dir / "bad.clf").string() + " " + (dir / "ok.relations").string(),
+                                 "relations " + clf + " " + (dir / "absent.relations").string(),
+                                 "relations " + clf + " " + (dir / "bad.relations").string(),
+                                 "relations " + clf + " " + (dir / "far.relations").string()}) {
+    INFO(args);
+    CHECK(run(args) == splam::host::kExitData);
+  }
+  fs::remove_all(dir);
 }

@@ -12,6 +12,7 @@
 #include <string>
 
 #include "core/features/feature_extractor.hpp"
+#include "firmware_host/common/exit_codes.hpp"
 #include "firmware_host/config/config.hpp"
 #include "firmware_host/features/scan_source.hpp"
 #include "scan_files.hpp"
@@ -124,15 +125,25 @@ TEST_CASE("splam-features on a CARMEN log, gzip or not, uses carmen.toml and wri
   const auto strict = read_json(dir / "f.json");
   CHECK(strict.at("config") == (dir / "strict.toml").string());
   CHECK(strict.at("features").empty());
-  // A bad config, a missing file, an index past the end: refused, naming what is wrong.
+  // A bad config, a missing file, an index past the end: refused, naming what is wrong, with the
+  // exit codes of firmware_host/common/exit_codes.hpp.
   splam::test::write_file(dir / "bad.toml", "[features]\nmin_points = 1\n");
-  CHECK(run("--scan " + (dir / "box.clf").string() + " --config " + (dir / "bad.toml").string(), dir) == 2);
+  CHECK(run("--scan " + (dir / "box.clf").string() + " --config " + (dir / "bad.toml").string(), dir) ==
+        splam::host::kExitConfig);
   CHECK(splam::test::read_bytes(dir / "err.txt").find("min_points") != std::string::npos);
-  CHECK(run("--scan " + (dir / "missing.clf").string(), dir) == 1);
+  CHECK(run("--scan " + (dir / "box.clf").string() + " --config " + (dir / "absent.toml").string(), dir) ==
+        splam::host::kExitConfig);
+  CHECK(run("--scan " + (dir / "missing.clf").string(), dir) == splam::host::kExitData);
   CHECK(splam::test::read_bytes(dir / "err.txt").find("missing.clf") != std::string::npos);
-  CHECK(run("--scan " + (dir / "box.clf").string() + " --index 2", dir) == 1);
+  CHECK(run("--scan " + (dir / "box.clf").string() + " --index 2", dir) == splam::host::kExitData);
   CHECK(splam::test::read_bytes(dir / "err.txt").find("no index 2") != std::string::npos);
-  CHECK(run("--index 0", dir) == 2);
+  splam::test::write_file(dir / "malformed.clf", "FLASER 181 1.0 2.0\nFLASER x\n");
+  CHECK(run("--scan " + (dir / "malformed.clf").string(), dir) == splam::host::kExitData);
+  CHECK(run("--index 0", dir) == splam::host::kExitUsage);
+  CHECK(run("--scan " + (dir / "box.clf").string() + " --bogus", dir) == splam::host::kExitUsage);
+  CHECK(run("--scan " + (dir / "box.clf").string() + " --index", dir) == splam::host::kExitUsage);
+  CHECK(run("--scan " + (dir / "box.clf").string() + " --json " + (dir / "no-dir" / "f.json").string(), dir) ==
+        splam::host::kExitConfig);
   fs::remove_all(dir);
 }
 

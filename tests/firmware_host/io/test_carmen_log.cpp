@@ -4,6 +4,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <numbers>
 #include <string>
 
@@ -40,6 +41,24 @@ std::string flaser(int n, double r, const std::string& poses, const std::string&
   std::string s = "FLASER " + std::to_string(n);
   for (int i = 0; i < n; ++i) s += " " + std::to_string(r).substr(0, 4);
   return s + " " + poses + " " + stamp + " host " + stamp + "\n";
+}
+
+/// A log of `lines` ODOM lines, those for which bad(line number, from 1) holds with a bad stamp.
+std::string odom_log(int lines, const std::function<bool(int)>& bad) {
+  std::string s;
+  for (int n = 1; n <= lines; ++n) {
+    const std::string t = std::to_string(n) + ".5";
+    s += bad(n) ? "ODOM 1 2 0.5 0 0 0 notatime h " + t + "\n" : "ODOM 1 2 0.5 0 0 0 " + t + " h " + t + "\n";
+  }
+  return s;
+}
+
+/// Reads the whole log; the number of records it gave.
+int read_all(CarmenReader& reader) {
+  CarmenRecord r;
+  int n = 0;
+  while (reader.next(r)) ++n;
+  return n;
 }
 
 const std::string kLog =
@@ -174,6 +193,80 @@ TEST_CASE("carmen reader reports malformed lines with file and line number and k
   CHECK(msg.find("broken.clf:2:") != std::string::npos);
   CHECK(msg.find("abc") != std::string::npos);
   CHECK(reader.issues()[2].message.find("ipc_timestamp") != std::string::npos);
+  // 3 of 5 lines: a short log is refused at its end (its good records were read).
+  CHECK(reader.refused());
+  CHECK(reader.error().find("3 of 5 lines malformed (60.0 %)") != std::string::npos);
+}
+
+TEST_CASE("carmen reader: a log with 1 % malformed lines is read, the lines skipped and counted", "[host][io]") {
+  const fs::path p = temp_file("one_percent.clf");
+  write_plain(p, odom_log(2000, [](int n) { return n % 100 == 17; }));  // lines 17, 117, ..., 1917
+  CarmenReader reader;
+  REQUIRE(reader.open(p));
+  CHECK(read_all(reader) == 1980);
+  CHECK_FALSE(reader.refused());
+  CHECK(reader.error().empty());
+  CHECK(reader.lines() == 2000);
+  CHECK(reader.issue_count() == 20);
+  CHECK(reader.bad_line_count() == 20);
+  REQUIRE(reader.issues().size() == 20);
+  CHECK(reader.issues().front().line_number == 17);
+  CHECK(reader.issues().back().line_number == 1917);
+}
+
+TEST_CASE("carmen reader refuses a log with 20 % malformed lines, naming the share and the first", "[host][io]") {
+  const fs::path p = temp_file("twenty_percent.clf");
+  write_plain(p, odom_log(2000, [](int n) { return n >= 17 && (n - 17) % 5 == 0; }));  // 17, 22, ...
+  CarmenReader reader;
+  REQUIRE(reader.open(p));
+  // Refused once 200 lines are read (37 of them bad): it stops there, no record after.
+  CHECK(read_all(reader) == 199 - 37);
+  CHECK(reader.refused());
+  CHECK(reader.lines() == 200);
+  CHECK(reader.bad_line_count() == 37);
+  const std::string& e = reader.error();
+  INFO(e);
+  CHECK(e.rfind(p.string() + ": ", 0) == 0);
+  CHECK(e.find("37 of 200 lines malformed (18.5 %), more than max_bad_line_share 0.05") != std::string::npos);
+  CHECK(e.find("; first at line 17: bad ipc_timestamp 'notatime'") != std::string::npos);
+  CarmenRecord r;
+  CHECK_FALSE(reader.next(r));  // and stays so
+  // The share is configurable: 1 never refuses.
+  CarmenSettings lax;
+  lax.max_bad_line_share = 1.0;
+  CarmenReader all(lax);
+  REQUIRE(all.open(p));
+  CHECK(read_all(all) == 2000 - 397);
+  CHECK_FALSE(all.refused());
+  CHECK(all.issue_count() == 397);
+  // Reopening starts the count again.
+  REQUIRE(reader.open(p));
+  CHECK_FALSE(reader.refused());
+  CHECK(reader.error().empty());
+}
+
+TEST_CASE("carmen reader: a few bad lines at the start do not refuse a log; the share is checked at the end",
+          "[host][io]") {
+  // 8 bad lines of the first 10: 4 % of 200 lines when the share is first checked.
+  const fs::path start = temp_file("bad_start.clf");
+  write_plain(start, odom_log(1000, [](int n) { return n <= 8; }));
+  CarmenReader reader;
+  REQUIRE(reader.open(start));
+  CHECK(read_all(reader) == 992);
+  CHECK_FALSE(reader.refused());
+  CHECK(reader.issue_count() == 8);
+  // A log shorter than 200 lines is judged at its end: 10 of 150 (6.7 %) refused, 3 of 150 not.
+  const fs::path shorter = temp_file("short_bad.clf");
+  write_plain(shorter, odom_log(150, [](int n) { return n % 15 == 0; }));
+  REQUIRE(reader.open(shorter));
+  CHECK(read_all(reader) == 140);
+  CHECK(reader.refused());
+  CHECK(reader.error().find("10 of 150 lines malformed (6.7 %)") != std::string::npos);
+  CHECK(reader.error().find("first at line 15:") != std::string::npos);
+  write_plain(shorter, odom_log(150, [](int n) { return n % 50 == 0; }));
+  REQUIRE(reader.open(shorter));
+  CHECK(read_all(reader) == 147);
+  CHECK_FALSE(reader.refused());
 }
 
 TEST_CASE("carmen reader fails clearly on a missing file", "[host][io]") {

@@ -5,11 +5,13 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <nlohmann/json.hpp>
 #include <numbers>
 #include <sstream>
 #include <sys/wait.h>
 
+#include "firmware_host/common/exit_codes.hpp"
 #include "firmware_host/config/config.hpp"
 #include "firmware_host/eval/offline.hpp"
 #include "firmware_host/io/carmen_log.hpp"
@@ -68,6 +70,33 @@ std::string synthetic_log(int scans, bool neff) {
     o << poses << buf << " test " << buf << "\n";
   }
   return o.str();
+}
+
+/// The log with every line for which bad(line number, from 1) holds made malformed (a FLASER line
+/// with too few fields).
+std::string corrupt_lines(const std::string& log, const std::function<bool(int)>& bad) {
+  std::istringstream in(log);
+  std::string line, out;
+  for (int n = 1; std::getline(in, line); ++n) out += (bad(n) ? std::string("FLASER 181 1.0 2.0") : line) + "\n";
+  return out;
+}
+
+struct ExeRun {
+  int status = -1;  // the exit code, -1 if it did not exit
+  std::string out;  // stdout and stderr
+};
+
+ExeRun run_exe(const std::string& args) {
+  const fs::path exe = splam::test::binary_dir() / "bin" / "splam-offline";
+  REQUIRE(fs::exists(exe));
+  FILE* pipe = ::popen((exe.string() + " " + args + " 2>&1").c_str(), "r");
+  REQUIRE(pipe != nullptr);
+  ExeRun r;
+  char buf[512];
+  while (std::fgets(buf, sizeof buf, pipe) != nullptr) r.out += buf;
+  const int st = ::pclose(pipe);
+  r.status = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  return r;
 }
 
 std::string slurp(const fs::path& p) {
@@ -249,6 +278,10 @@ TEST_CASE("the [carmen] config section sets the log reading and rejects bad valu
   CHECK(defaults.carmen.angles == io::BeamAngleConvention::kCarmenStep);
   CHECK(defaults.carmen.no_return_threshold_m == 50.0);
   CHECK_FALSE(defaults.carmen.laser_offset_x_m.has_value());  // detected per log
+  CHECK(defaults.carmen.max_bad_line_share == 0.05);
+  CHECK(load_config_string("[carmen]\nmax_bad_line_share = 0.2\n", "t.toml").carmen.max_bad_line_share == 0.2);
+  CHECK_THROWS_AS(load_config_string("[carmen]\nmax_bad_line_share = 1.5\n", "bad.toml"), ConfigError);
+  CHECK(load_config(splam::test::source_dir() / "config" / "carmen.toml").carmen.max_bad_line_share == 0.05);
   CHECK_THROWS_AS(load_config_string("[carmen]\nbeam_angles = \"csm\"\n", "bad.toml"), ConfigError);
   CHECK_THROWS_AS(load_config_string("[carmen]\nno_return_m = 50.0\n", "typo.toml"), ConfigError);
 }
@@ -271,7 +304,97 @@ TEST_CASE("splam-offline refuses a bad config file naming it", "[host][offline]"
   char buf[512];
   while (std::fgets(buf, sizeof buf, pipe) != nullptr) out += buf;
   const int status = ::pclose(pipe);
-  CHECK(WEXITSTATUS(status) == 2);
+  CHECK(WIFEXITED(status));
+  CHECK(WEXITSTATUS(status) == kExitConfig);  // 78
   CHECK(out.find("bad.toml") != std::string::npos);
   CHECK(out.find("beam_angles") != std::string::npos);
+  // A config file that is not there: the same.
+  const ExeRun missing = run_exe("--carmen " + (dir / "room.clf").string() + " --out " + (dir / "out").string() +
+                                 " --config " + (dir / "absent.toml").string());
+  CHECK(missing.status == kExitConfig);
+  CHECK(missing.out.find("absent.toml") != std::string::npos);
+}
+
+TEST_CASE("splam-offline exit codes: usage 64, a missing log 65, an output folder it cannot create 78",
+          "[host][offline]") {
+  const fs::path dir = temp_dir("exit");
+  {
+    std::ofstream l(dir / "room.clf");
+    l << synthetic_log(5, false);
+    std::ofstream f(dir / "a-file");
+    f << "not a folder\n";
+  }
+  const std::string log = (dir / "room.clf").string();
+  for (const std::string args : {std::string("--bogus"), std::string("--out ") + (dir / "out").string(),
+                                 "--carmen " + log + " --out " + (dir / "out").string() + " --max-scans x",
+                                 "--carmen " + log + " --out"}) {
+    INFO(args);
+    const ExeRun r = run_exe(args);
+    CHECK(r.status == kExitUsage);
+  }
+  const ExeRun none = run_exe("--carmen " + (dir / "absent.clf").string() + " --out " + (dir / "out").string());
+  CHECK(none.status == kExitData);
+  CHECK(none.out.find("absent.clf") != std::string::npos);
+  const ExeRun garbage_log = [&] {
+    std::ofstream g(dir / "garbage.clf");
+    g << "# nothing but comments\nNEFF 1 2 3\n";
+    g.close();
+    return run_exe("--carmen " + (dir / "garbage.clf").string() + " --out " + (dir / "out").string());
+  }();
+  CHECK(garbage_log.status == kExitData);
+  CHECK(garbage_log.out.find("no FLASER or ROBOTLASER1 lines") != std::string::npos);
+  const ExeRun out = run_exe("--carmen " + log + " --out " + (dir / "a-file" / "out").string());
+  CHECK(out.status == kExitConfig);
+  CHECK(out.out.find("a-file") != std::string::npos);
+  const ExeRun ok = run_exe("--carmen " + log + " --out " + (dir / "out").string());
+  CHECK(ok.status == kExitOk);
+  fs::remove_all(dir);
+}
+
+TEST_CASE("offline run: a few malformed lines are skipped and counted, more than max_bad_line_share refuse the log",
+          "[host][offline]") {
+  const fs::path dir = temp_dir("malformed");
+  const std::string clean = synthetic_log(300, false);  // a comment, then 600 lines
+  {
+    std::ofstream f(dir / "few.clf");
+    f << corrupt_lines(clean, [](int n) { return n == 40 || n == 301 || n == 500; });  // 0.5 %
+    std::ofstream g(dir / "many.clf");
+    g << corrupt_lines(clean, [](int n) { return n >= 17 && n % 5 == 2; });  // 20 %, from line 17
+  }
+  eval::OfflineOptions opt;
+  opt.log = dir / "few.clf";
+  opt.out_dir = dir / "few";
+  eval::OfflineResult res;
+  REQUIRE(eval::run_offline(opt, res));
+  CHECK(res.issues == 3);
+  CHECK(nlohmann::json::parse(slurp(opt.out_dir / "summary.json"))["malformed_lines"] == 3);
+
+  opt.log = dir / "many.clf";
+  opt.out_dir = dir / "many";
+  REQUIRE_FALSE(eval::run_offline(opt, res));
+  CHECK(res.failure == eval::OfflineResult::Failure::kLog);
+  INFO(res.error);
+  CHECK(res.error.find("37 of 200 lines malformed (18.5 %), more than max_bad_line_share 0.05; first at line 17: ") !=
+        std::string::npos);
+  // What was written stays readable: events.log with the malformed lines and the refusal.
+  const std::string events = slurp(opt.out_dir / "events.log");
+  CHECK(events.find("malformed line: ") != std::string::npos);
+  CHECK(events.find("refused: " + res.error) != std::string::npos);
+  CHECK_FALSE(fs::exists(opt.out_dir / "summary.json"));
+
+  // The executable exits 65 with the message; a [carmen] max_bad_line_share of 0.25 lets it through.
+  const ExeRun r = run_exe("--carmen " + (dir / "many.clf").string() + " --out " + (dir / "exe").string());
+  CHECK(r.status == kExitData);
+  CHECK(r.out.find("splam-offline: " + (dir / "many.clf").string() + ": 37 of 200 lines malformed (18.5 %)") !=
+        std::string::npos);
+  CHECK(slurp(dir / "exe" / "events.log").find("refused: ") != std::string::npos);
+  {
+    std::ofstream c(dir / "lax.toml");
+    c << "[carmen]\nmax_bad_line_share = 0.25\n";
+  }
+  const ExeRun lax = run_exe("--carmen " + (dir / "many.clf").string() + " --out " + (dir / "lax").string() +
+                             " --config " + (dir / "lax.toml").string());
+  CHECK(lax.status == kExitOk);
+  CHECK(lax.out.find("malformed lines skipped: 117") != std::string::npos);
+  fs::remove_all(dir);
 }

@@ -9,6 +9,9 @@
 #include <string>
 #include <unistd.h>
 
+#include <sys/wait.h>
+
+#include "firmware_host/common/exit_codes.hpp"
 #include "firmware_host/svg/svg_writer.hpp"
 #include "tests/support/shared_data.hpp"
 
@@ -105,4 +108,33 @@ TEST_CASE("splam-world-demo draws world.svg for every shipped world", "[host]") 
     std::filesystem::remove_all(out);
     std::filesystem::remove(out.string() + ".log");
   }
+}
+
+TEST_CASE("splam-world-demo exit codes: usage 64, a malformed world or tour 65, an unwritable output 78", "[host]") {
+  const auto exe = splam::test::binary_dir() / "bin" / "splam-world-demo";
+  if (!std::filesystem::exists(exe)) splam::test::skip_test("splam-world-demo is not built");
+  const auto dir = std::filesystem::temp_directory_path() / ("splam_test_world_demo_exit_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  {
+    std::ofstream w(dir / "broken.json");
+    w << "{\"walls\": [";
+    std::ofstream t(dir / "broken-tour.json");
+    t << "{\"world\": \"corridors\", \"waypoints\": [[0, 0]]}";
+    std::ofstream f(dir / "a-file");
+    f << "not a folder\n";
+  }
+  auto run = [&](const std::string& args) {
+    const int st = std::system((exe.string() + " " + args + " > " + (dir / "log.txt").string() + " 2>&1").c_str());
+    return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  };
+  const std::string out = " --out " + (dir / "out").string();
+  const std::string world = " --world " + (splam::test::source_dir() / "config/worlds/office.json").string();
+  CHECK(run("--bogus") == splam::host::kExitUsage);
+  CHECK(run("--world x.json") == splam::host::kExitUsage);  // no --out
+  CHECK(run(out + " --scan-spacing-m") == splam::host::kExitUsage);
+  CHECK(run(out + " --world " + (dir / "broken.json").string()) == splam::host::kExitData);
+  CHECK(run(out + " --world " + (dir / "absent.json").string()) == splam::host::kExitData);
+  CHECK(run(out + world + " --tour " + (dir / "broken-tour.json").string()) == splam::host::kExitData);
+  CHECK(run(" --out " + (dir / "a-file" / "out").string() + world + " --scan-spacing-m 2") == splam::host::kExitConfig);
+  std::filesystem::remove_all(dir);
 }

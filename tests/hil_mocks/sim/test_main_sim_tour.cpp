@@ -1,6 +1,7 @@
 // The sim-tour executable: a run stopped early still writes its outputs (the map of that moment),
 // the scan log and summary carry the figures the README's analyses read, and a bad value of an
-// option is refused with the value named.
+// option is refused with the value named. Exit codes: firmware_host/common/exit_codes.hpp, and 1
+// for a run that ended, its outputs written, without finishing.
 #include <catch2/catch.hpp>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -11,6 +12,7 @@
 #include <nlohmann/json.hpp>
 #include <string>
 
+#include "firmware_host/common/exit_codes.hpp"
 #include "tests/support/shared_data.hpp"
 
 namespace fs = std::filesystem;
@@ -48,7 +50,9 @@ TEST_CASE("sim-tour --stop-at writes the outputs of that moment, with the aligne
   const fs::path dir = temp_dir("stop");
   const Run r = run("--tour corridors-tour --out " + (dir / "out").string() + " --stop-at 3 --scan-log " +
                     (dir / "scans.csv").string());
-  CHECK(r.status == 1);  // the tour is not finished: said by the exit code, outputs still written
+  // The tour is not finished: a result, not an error (1, outside the table's 64..78), said by the
+  // exit code and by summary.json; every output still written.
+  CHECK(r.status == 1);
   CHECK(r.out.find("ate_aligned_rmse_m") != std::string::npos);
   REQUIRE(fs::exists(dir / "out" / "summary.json"));
   CHECK(fs::exists(dir / "out" / "map.json"));
@@ -56,6 +60,8 @@ TEST_CASE("sim-tour --stop-at writes the outputs of that moment, with the aligne
   const nlohmann::json summary = nlohmann::json::parse(sf);
   const std::string text = summary.dump();
   CHECK(text.find("ate_aligned_rmse_m") != std::string::npos);
+  CHECK(summary["tour_finished"] == false);
+  CHECK(summary["collisions"] == 0);
   std::ifstream lf(dir / "scans.csv");
   std::string header, line;
   std::getline(lf, header);
@@ -72,8 +78,43 @@ TEST_CASE("sim-tour --stop-at writes the outputs of that moment, with the aligne
 TEST_CASE("sim-tour refuses a --stop-at that is not a positive number, naming it", "[sim]") {
   for (const std::string v : {"abc", "0", "-2", "3s"}) {
     const Run r = run("--tour corridors-tour --out /nonexistent/never --stop-at " + v);
-    CHECK(r.status == 2);
+    CHECK(r.status == splam::host::kExitUsage);
     CHECK(r.out.find("--stop-at") != std::string::npos);
     CHECK(r.out.find("'" + v + "'") != std::string::npos);
   }
+}
+
+TEST_CASE("sim-tour exit codes: usage 64, a malformed tour or world file 65, a bad config or output 78", "[sim]") {
+  const fs::path dir = temp_dir("exit");
+  for (const std::string args : {"--bogus", "--tour corridors-tour", "--explore", "--explore --out x --explorer astar",
+                                 "--tour corridors-tour --out x --seed -1"}) {
+    INFO(args);
+    const Run r = run(args);
+    CHECK(r.status == splam::host::kExitUsage);
+  }
+  {
+    std::ofstream t(dir / "broken-tour.json");
+    t << "{\"world\": \"corridors\", \"waypoints\": [[0, 0]";
+    std::ofstream w(dir / "broken-world.json");
+    w << "{\"walls\": 3}";
+    std::ofstream c(dir / "bad.toml");
+    c << "[carmen]\nbeam_angles = 3\n";
+    std::ofstream f(dir / "a-file");
+    f << "not a folder\n";
+  }
+  const Run tour = run("--tour " + (dir / "broken-tour.json").string() + " --out " + (dir / "out").string());
+  CHECK(tour.status == splam::host::kExitData);
+  CHECK(tour.out.find("broken-tour.json") != std::string::npos);
+  const Run world = run("--explore --world " + (dir / "broken-world.json").string() + " --out " + (dir / "out").string());
+  CHECK(world.status == splam::host::kExitData);
+  CHECK(world.out.find("broken-world.json") != std::string::npos);
+  const Run config = run("--tour corridors-tour --config " + (dir / "bad.toml").string() + " --out " + (dir / "out").string());
+  CHECK(config.status == splam::host::kExitConfig);
+  CHECK(config.out.find("bad.toml") != std::string::npos);
+  const Run absent = run("--tour corridors-tour --config " + (dir / "absent.toml").string() + " --out " + (dir / "out").string());
+  CHECK(absent.status == splam::host::kExitConfig);
+  const Run out = run("--tour corridors-tour --stop-at 0.5 --out " + (dir / "a-file" / "out").string());
+  CHECK(out.status == splam::host::kExitConfig);
+  CHECK(out.out.find("a-file") != std::string::npos);
+  fs::remove_all(dir);
 }
