@@ -23,6 +23,7 @@ constexpr const char* kUsage =
     "usage: splamd [--config FILE] [--out DIR] [--record FILE]            the real robot\n"
     "       splamd --sim [--world FILE|NAME] [--seed N] [--speed X] [--duration S]\n"
     "              [--urg-timer-start MS] [--sim-event T:battery=V|T:motors-button]\n"
+    "              [--kidnap-at S]... (the true robot teleported at S s: kidnap recovery)\n"
     "              [--config FILE] [--record FILE] --out DIR\n"
     "       splamd --replay FILE --out DIR\n"
     "       splamd --check-config FILE | --list-devices | --version | --help\n"
@@ -149,6 +150,9 @@ int main(int argc, char** argv) {
           return usage_error("--sim-event: unknown event '" + what + "' (battery=VOLTS, motors-button)");
         }
         o.sim_events.push_back(e);
+      } else if (k == "--kidnap-at") {
+        if (!parse_number(value().c_str(), x) || x <= 0) return usage_error("--kidnap-at needs positive seconds");
+        o.kidnap_at_s.push_back(x);
       } else if (k == "--stall") {
         // THREAD:AT:FOR, a test hook: the thread does nothing for FOR seconds from AT
         const std::string v = value();
@@ -169,8 +173,9 @@ int main(int argc, char** argv) {
     return usage_error(e.what());
   }
   if (o.mode != daemon::Mode::kLive && o.out_dir.empty()) return usage_error("--sim and --replay need --out DIR");
-  if (o.mode != daemon::Mode::kSim && (!o.world.empty() || o.urg_timer_start_ms != 0 || !o.sim_events.empty()))
-    return usage_error("--world, --urg-timer-start and --sim-event are for --sim");
+  if (o.mode != daemon::Mode::kSim && (!o.world.empty() || o.urg_timer_start_ms != 0 || !o.sim_events.empty() ||
+                                       !o.kidnap_at_s.empty()))
+    return usage_error("--world, --urg-timer-start, --sim-event and --kidnap-at are for --sim");
   if (o.mode == daemon::Mode::kReplay && !o.config_file.empty())
     return usage_error("--replay runs with the recording's own config; --config does not apply");
   try {

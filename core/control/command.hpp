@@ -39,7 +39,7 @@ enum class RecoveryState : std::uint8_t {
   kTurning,          // turning slowly in place, up to one full turn
   kDriveToLastGood,  // driving forward to the last well-localized pose (a tree node)
   kGaveUp,
-  kLost,             // reserved: global relocalization (not entered yet)
+  kLost,             // lost (set from outside): stop, then turn slowly in place until relocalized
 };
 const char* recovery_state_name(RecoveryState s);
 

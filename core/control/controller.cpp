@@ -112,8 +112,12 @@ Controller::Desired Controller::recovery_motion(const ControlInput& in, Recovery
       recovery_.drive_arrived();
       return {0.0, 0.0, CommandReason::kRecovery, ControllerState::kGaveUp};
     }
+    case RecoveryState::kLost: {
+      // Stop first, then turn in place (the pose is not to be trusted: no translation at all).
+      const bool rest = std::abs(in.v_meas_mps) < params_.rest_mps;
+      return {0.0, rest ? params_.recovery_turn_radps : 0.0, CommandReason::kRecovery, ControllerState::kRecovering};
+    }
     case RecoveryState::kGaveUp:
-    case RecoveryState::kLost:
       return {0.0, 0.0, CommandReason::kRecovery, ControllerState::kGaveUp};
     case RecoveryState::kNominal:
       break;
@@ -129,7 +133,9 @@ VelocityCommand Controller::step(const ControlInput& in) {
   Desired d;
   const bool goal_active = phase_ == Phase::kTrack || phase_ == Phase::kFinalTurn;
   RecoveryState rs = RecoveryState::kNominal;
-  if (goal_active) {
+  if (recovery_.state() == RecoveryState::kLost) {
+    rs = RecoveryState::kLost;
+  } else if (goal_active) {
     rs = recovery_.update({in.now_ns, in.pose_stamp_ns, in.quality, dt_s, in.v_meas_mps, in.w_meas_radps,
                            v_prev_mps_ == 0.0 && w_prev_radps_ == 0.0});
   }

@@ -37,6 +37,10 @@ class Controller {
   /// straight way there is in the known free space.
   void set_recovery_target(const Vec2& p_map_last_good, bool segment_safe);
   void clear_recovery_target() { recovery_.clear_target(); }
+  /// Lost (the loss detector): stop, then turn slowly in place, whatever the goal, until
+  /// set_lost(false) (relocalized); the goal is kept and resumed then.
+  void set_lost(bool lost, std::int64_t now_ns) { recovery_.set_lost(lost, now_ns); }
+  bool lost() const { return recovery_.state() == RecoveryState::kLost; }
 
   /// [rt] One control cycle.
   VelocityCommand step(const ControlInput& in);

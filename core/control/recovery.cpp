@@ -25,11 +25,21 @@ void Recovery::enter(RecoveryState s, std::int64_t now_ns) {
   if (s == RecoveryState::kStopping) turned_rad_ = 0.0;
 }
 
+void Recovery::set_lost(bool lost, std::int64_t now_ns) {
+  if (lost == (state_ == RecoveryState::kLost)) return;
+  if (lost) {
+    enter(RecoveryState::kLost, now_ns);
+  } else {
+    reset();
+  }
+}
+
 void Recovery::drive_arrived() {
   if (state_ == RecoveryState::kDriveToLastGood) state_ = RecoveryState::kGaveUp;
 }
 
 RecoveryState Recovery::update(const RecoveryInput& in) {
+  if (state_ == RecoveryState::kLost) return state_;  // until set_lost(false), whatever the quality
   const bool new_pose = !seen_pose_ || in.pose_stamp_ns != last_stamp_ns_;
   if (new_pose) {
     seen_pose_ = true;

@@ -5,7 +5,10 @@
 //   kGaveUp otherwise) --recovery_timeout_s or arrived--> kGaveUp.
 // From any state but kNominal, quality >= min_quality + quality_margin on recover_poses
 // consecutive poses returns to kNominal. Poses are counted by their stamps: a cycle that brings
-// no new pose changes no quality count. kLost is reserved for a later global relocalization.
+// no new pose changes no quality count.
+// kLost is set from outside (set_lost: the loss detector said the pose is not to be trusted, and
+// the global matcher is looking): stop, then turn slowly in place, never along the tree, never in
+// reverse, whatever the quality says, until set_lost(false) (relocalized: back to kNominal).
 #include <cstdint>
 
 #include "core/control/command.hpp"
@@ -32,6 +35,8 @@ class Recovery {
   /// straight way there lies in the known free space (the safety filter still applies).
   void set_target(const Vec2& p_map_last_good, bool segment_safe);
   void clear_target() { has_target_ = false; }
+  /// Lost (kLost, from any state) or found again (kNominal).
+  void set_lost(bool lost, std::int64_t now_ns);
 
   /// [rt] One cycle: the state to act on.
   RecoveryState update(const RecoveryInput& in);

@@ -166,6 +166,24 @@ LocalizationResult Localizer::process_features(const FeatureSet& features, const
   return run(features, T_odom_base, nullptr);
 }
 
+void Localizer::reset_pose(const Pose2& T_map_base, const Eigen::Matrix3d& covariance) {
+  T_map_base_ = T_map_base;
+  P_ = covariance;
+  consecutive_fallbacks_ = 0;
+  quality_ = 1.0;
+}
+
+int Localizer::drop_features_since(std::uint64_t first_scan) {
+  int n = 0;
+  const std::span<const MapFeature> slots = map_.slots();
+  for (std::size_t i = 0; i < slots.size(); ++i) {
+    if (!slots[i].alive || slots[i].first_scan < first_scan) continue;
+    map_.remove(static_cast<int>(i));
+    ++n;
+  }
+  return n;
+}
+
 LocalizationResult Localizer::run(const FeatureSet& fs, const Pose2& T_odom_base, const Pose2* known_pose) {
   Workspace& w = *ws_;
   current_fs_ = &fs;
@@ -239,7 +257,7 @@ void Localizer::localize(const FeatureSet& fs, const Pose2& T_odom_base, Localiz
   r.residual_rms_m = rms;
   r.degenerate_dims = degenerate;
   if (accepted) {
-    learn_odometry(T_odom_base, T_est, H, degenerate);
+    if (params_.update_map) learn_odometry(T_odom_base, T_est, H, degenerate);  // not while lost
     T_map_base_ = T_est;
     P_ = posterior_covariance(P_pred);
     r.covariance = P_;

@@ -230,6 +230,14 @@ class Localizer {
                    Eigen::Matrix3d& information_out, int& degenerate);
   /// Moves the current estimate (a pose graph's correction); the covariance is kept.
   void set_pose(const Pose2& T_map_base) { T_map_base_ = T_map_base; }
+  /// Relocalized (a global matcher's confirmed pose at the last scan): the estimate moves there
+  /// with this covariance, and the fallback count and quality start afresh. The map is kept.
+  void reset_pose(const Pose2& T_map_base, const Eigen::Matrix3d& covariance);
+  /// Removes the map features first seen at or after scan `first_scan` (mapped from a pose found
+  /// wrong later: a kidnap detected a few scans late); returns how many.
+  int drop_features_since(std::uint64_t first_scan);
+  /// Map update on or off (off: localize against the map as it is, e.g. while lost).
+  void set_update_map(bool on) { params_.update_map = on; }
   /// The last scans' records, oldest first (capacity 1024).
   int record_count() const;
   const ScanRecord& record(int i) const;

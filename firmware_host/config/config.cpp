@@ -25,6 +25,7 @@ SplamConfig read_all(const toml::table& doc, const std::string& name) {
   read_into(root, "map", c.map);
   read_into(root, "output", c.output);
   read_into(root, "planner", c.planner);
+  read_into(root, "relocalization", c.relocalization);
   read_into(root, "rt", c.rt);
   read_into(root, "scip", c.scip);
   read_into(root, "serial", c.serial);

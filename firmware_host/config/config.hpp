@@ -12,6 +12,7 @@
 #include "core/features/feature_params.hpp"
 #include "core/localization/graph_mapper.hpp"
 #include "core/localization/localizer.hpp"
+#include "core/localization/loss_detector.hpp"
 #include "core/map/feature_map.hpp"
 #include "core/planner/planner_params.hpp"
 #include "drivers/arcos/arcos_params.hpp"
@@ -37,6 +38,7 @@ struct SplamConfig {
   core::MapParams map;            // [map]
   io::OutputConfig output;        // [output] (runs without --out, and how much of them is kept)
   core::PlannerParams planner;    // [planner] (the SRT explorer)
+  core::LossDetectorParams relocalization;  // [relocalization] (lost, and found again)
   rt::RtConfig rt;                // [rt]
   drivers::scip::UrgConfig scip;  // [scip] (device/baud/reconnect from [serial.scip])
   drivers::SerialConfig serial;   // [serial]
@@ -53,6 +55,7 @@ void read_section(TableReader& t, rt::LogConfig& out);          // section_log.c
 void read_section(TableReader& t, core::MapParams& out);        // section_map.cpp
 void read_section(TableReader& t, io::OutputConfig& out);       // section_output.cpp
 void read_section(TableReader& t, core::PlannerParams& out);    // section_planner.cpp
+void read_section(TableReader& t, core::LossDetectorParams& out);  // section_relocalization.cpp
 void read_section(TableReader& t, rt::RtConfig& out);           // section_rt.cpp
 void read_section(TableReader& t, drivers::scip::UrgConfig& out);  // section_scip.cpp
 void read_section(TableReader& t, drivers::SerialConfig& out);  // section_serial.cpp

@@ -21,6 +21,9 @@
 #include "core/control/controller.hpp"
 #include "core/localization/graph_mapper.hpp"
 #include "core/localization/localizer.hpp"
+#include "core/localization/loss_detector.hpp"
+#include "core/relocalization/confirmation.hpp"
+#include "core/relocalization/global_matcher.hpp"
 #include "core/planner/srt_explorer.hpp"
 #include "drivers/arcos/arcos_client.hpp"
 #include "drivers/scip/urg_client.hpp"
@@ -72,6 +75,8 @@ constexpr double kBlockedGiveUp_s = 6.0;       // a goal braked for this long is
 constexpr double kOdomExtrapolateMax_s = 0.3;  // beyond the last SIP, at its speed, at most this
 constexpr TimeNs kOdomWaitMaxNs = 250 * rt::kNsPerMs;  // a SIP every 100 ms plus its time on the wire
 constexpr std::size_t kLatencyCapacity = 1 << 21;
+constexpr TimeNs kRelocTimeoutNs = 60 * rt::kNsPerS;  // lost this long: the robot stops, reported
+constexpr int kMaxLossEvents = 64;                     // losses and relocalizations kept for the summary
 
 double wrap_pi(double a) { return std::remainder(a, 2.0 * std::numbers::pi); }
 
@@ -164,6 +169,11 @@ class Daemon {
   void write_outputs(bool final_pass);
   std::string status_text() const;
   void handle_ctl(const CtlRequest& r, std::string& reply);
+  /// The planner's step while lost: the global matcher on the last scan, its confirmation over
+  /// scans, and on a confirmed place the localizer reset there. True when relocalized.
+  bool plan_lost(TimeNs now);
+  /// summary.json's kidnap keys from the simulated kidnaps, the losses and the trajectory.
+  void kidnap_summary(nlohmann::json& extra, bool final_pass) const;
 
   DaemonOptions opt_;
   SplamConfig cfg_;
@@ -221,6 +231,20 @@ class Daemon {
   core::LocalizationResult plan_in_;
   std::uint64_t plan_scan_index_ = 0;
   double plan_t_s_ = 0.0;
+  Pose2 plan_odom_;  // the odometry at the planned scan (the confirmer's increments)
+
+  // Lost and found (issue 18): the loss detector on the localization thread, the global matcher
+  // and its confirmation on the planner's (both under the plan_go_ / plan_done_ hand-over).
+  std::unique_ptr<core::LossDetector> loss_;
+  std::unique_ptr<core::GlobalMatcher> matcher_;
+  std::unique_ptr<core::RelocConfirmer> confirmer_;
+  std::atomic<bool> lost_{false};           // localization -> control, planner
+  std::atomic<bool> lost_gave_up_{false};   // planner -> control: the timeout, the robot held
+  bool lost_seen_ = false;                  // the planner's: matcher synced for this loss
+  bool ambiguous_reported_ = false;
+  TimeNs lost_since_ns_ = 0;
+  std::array<double, kMaxLossEvents> lost_at_s_{}, found_at_s_{};
+  std::atomic<int> n_lost_{0}, n_found_{0};
 
   // Localization thread's odometry history.
   std::array<OdomMsg, 256> odom_hist_{};
@@ -545,6 +569,21 @@ void Daemon::localization_thread() {
     }
     const core::LocalizationResult r = loc_->process(scan, odom0, odom1);
     const Pose2 est = loc_->pose();
+    const core::LossVerdict lv = cfg_.relocalization.enabled ? loss_->update(*loc_, r) : core::LossVerdict{};
+    if (lv.newly_lost) {
+      // The estimate is not to be trusted: no more mapping from it; the planner looks globally.
+      loc_->set_update_map(false);
+      const int dropped = loc_->drop_features_since(loss_->disagree_since_scan());
+      const int k = n_lost_.load(std::memory_order_relaxed);
+      if (k < kMaxLossEvents) {
+        lost_at_s_[static_cast<std::size_t>(k)] = static_cast<double>(domain_->now_ns() - t0_ns_) * 1e-9;
+        n_lost_.store(k + 1, std::memory_order_release);
+      }
+      lost_.store(true, std::memory_order_release);
+      event("lost: %s (%d scans, %.0f%% on new features, q %.2f) near %.2f,%.2f,%.0f; %d features dropped",
+            core::loss_cause_name(lv.cause), lv.cause == core::LossCause::kStarved ? lv.starved_streak : lv.disagree_streak,
+            100.0 * lv.young_share, r.quality, est.x_m, est.y_m, est.th_rad * 180.0 / std::numbers::pi, dropped);
+    }
     pose.localized = true;
     pose.stamp_ns = scan.stamp_ns;
     pose.arrival_mono_ns = loc_scan_->arrival_mono_ns;
@@ -575,6 +614,7 @@ void Daemon::localization_thread() {
     last_scan_ns_.store(domain_->now_ns());
     // Hand the localizer and the scan to the planner until it says it is done.
     plan_in_ = r;
+    plan_odom_ = odom0;
     plan_scan_index_ = scan_index;
     plan_t_s_ = static_cast<double>(scan.stamp_ns - t0_ns_) * 1e-9;
     ++scan_index;
@@ -666,10 +706,16 @@ void Daemon::control_thread() {
       in.sonars = sonars;
       in.bumper = robot.front_bumpers != 0 || robot.rear_bumpers != 0;
       in.stall = robot.stall;
+      const bool lost = lost_.load(std::memory_order_acquire);
+      ctl.set_lost(lost, now);  // stop, then turn slowly in place until relocalized
       const core::VelocityCommand cmd = ctl.step(in);
       const double dt_s = static_cast<double>(now - last_cycle) * 1e-9;
       last_cycle = now;
-      if (goal_active) {
+      if (lost) {
+        // The goal waits for the relocalization: its time does not run meanwhile.
+        goal_started_s += dt_s;
+        blocked_s = 0.0;
+      } else if (goal_active) {
         blocked_s = cmd.reason == core::CommandReason::kSafetyStop ? blocked_s + dt_s : 0.0;
         const bool gave_up = cmd.state == core::ControllerState::kGaveUp || blocked_s > kBlockedGiveUp_s ||
                              t_s - goal_started_s > goal_budget_s;
@@ -681,7 +727,7 @@ void Daemon::control_thread() {
           domain_->post(kEvGoalResult);
         }
       }
-      const bool hold = paused_.load() || held_by_robot_.load();
+      const bool hold = paused_.load() || held_by_robot_.load() || lost_gave_up_.load(std::memory_order_acquire);
       (void)cmd_ring_.try_push(CommandMsg{hold ? 0.0 : cmd.v_mps, hold ? 0.0 : cmd.w_radps, cmd.stamp_ns, arrival_mono});
       domain_->post(kEvCommand);
     };
@@ -776,8 +822,12 @@ void Daemon::planner_thread() {
           event("loop closed: the map moved by %.3f m %.4f rad (%d features)", gs.correction_m, gs.correction_rad,
                 gs.moved_features);
       }
-      srt_->on_scan(loc_scan_->scan, loc_->pose(), cfg_.localization.T_base_laser, plan_scan_index_, plan_t_s_,
-                    loc_->map());
+      // Lost: the estimate is not to be trusted, so neither the tree grown from it; the global
+      // matcher looks for the robot instead, and exploration resumes once it is found.
+      const bool lost = lost_.load(std::memory_order_acquire) && !plan_lost(now);
+      if (!lost)
+        srt_->on_scan(loc_scan_->scan, loc_->pose(), cfg_.localization.T_base_laser, plan_scan_index_, plan_t_s_,
+                      loc_->map());
       if (srt_->exploration_complete() && !complete_seen) {
         complete_seen = true;
         event("exploration finished: %d nodes", srt_->tree().size());
@@ -830,6 +880,48 @@ void Daemon::planner_thread() {
   plan_done_.store(plan_go_.load(std::memory_order_acquire), std::memory_order_release);
   domain_->post(kEvPlanDone);
   domain_->leave();
+}
+
+bool Daemon::plan_lost(TimeNs now) {
+  if (!lost_seen_) {
+    // The map is frozen while lost: one sync (re-indexing what changed since the last loss).
+    lost_seen_ = true;
+    ambiguous_reported_ = false;
+    lost_since_ns_ = now;
+    matcher_->sync(loc_->map());
+    confirmer_->reset();
+  }
+  if (lost_gave_up_.load(std::memory_order_relaxed)) return false;
+  const core::GlobalMatchResult gm = matcher_->match(loc_->last_features());
+  const core::ConfirmResult c = confirmer_->add(*matcher_, plan_odom_);
+  const double lost_s = static_cast<double>(now - lost_since_ns_) * 1e-9;
+  if (c.status == core::ConfirmStatus::kConfirmed) {
+    Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+    cov.diagonal() << 0.05 * 0.05, 0.05 * 0.05, 0.035 * 0.035;
+    loc_->reset_pose(c.T_map_base, cov);
+    loc_->set_update_map(true);
+    loss_->reset();
+    lost_seen_ = false;
+    const int k = n_found_.load(std::memory_order_relaxed);
+    if (k < kMaxLossEvents) {
+      found_at_s_[static_cast<std::size_t>(k)] = static_cast<double>(now - t0_ns_) * 1e-9;
+      n_found_.store(k + 1, std::memory_order_release);
+    }
+    lost_.store(false, std::memory_order_release);
+    event("relocalized at %.2f,%.2f,%.1f after %.1f s lost (fit %.2f, %d scans agreeing)", c.T_map_base.x_m,
+          c.T_map_base.y_m, c.T_map_base.th_rad * 180.0 / std::numbers::pi, lost_s, gm.best.fit, c.streak);
+    return true;
+  }
+  if (c.status == core::ConfirmStatus::kAmbiguous && !ambiguous_reported_) {
+    ambiguous_reported_ = true;
+    event("lost: ambiguous (%d of %d places agree): turning to tell them apart", c.agreeing_tracks, c.tracks);
+  }
+  if (now - lost_since_ns_ > kRelocTimeoutNs) {
+    lost_gave_up_.store(true, std::memory_order_release);
+    srt_->stop();
+    event("lost: not relocalized within %.0f s: the robot stopped", static_cast<double>(kRelocTimeoutNs) * 1e-9);
+  }
+  return false;
 }
 
 // --- supervisor ----------------------------------------------------------------------------------
@@ -1138,7 +1230,8 @@ void Daemon::write_outputs(bool final_pass) {
     sm.extra["seed"] = opt_.seed;
   }
   sm.extra["exploration_complete"] = have_pm && pm.complete;
-  io::set_no_kidnaps(sm.extra);
+  if (sim) kidnap_summary(sm.extra, final_pass);
+  else io::set_no_kidnaps(sm.extra);
   sm.extra["loop_closures"] = final_pass ? graph_->loop_edges() : 0;
   sm.extra["false_loop_closures"] = 0;
   sm.extra["stale_commands"] = stale_commands_.load();
@@ -1163,6 +1256,64 @@ void Daemon::write_outputs(bool final_pass) {
   if (!ok) {
     // Reported once a run; the run goes on and the last complete files stay.
     if (write_failures_++ == 0) events_.event(sm.duration_s, "cannot write the outputs: " + err);
+  }
+}
+
+void Daemon::kidnap_summary(nlohmann::json& extra, bool final_pass) const {
+  const std::vector<hil::sim::KidnapRecord> kid = devices_->kidnaps();
+  const int n_lost = std::min(n_lost_.load(std::memory_order_acquire), kMaxLossEvents);
+  std::vector<double> detection(kid.size(), -1.0), reloc(kid.size(), -1.0);
+  nlohmann::json where = nlohmann::json::array();
+  for (std::size_t k = 0; k < kid.size(); ++k) {
+    const double tk = static_cast<double>(kid[k].t_ns - t0_ns_) * 1e-9;
+    const double tk1 = k + 1 < kid.size() ? static_cast<double>(kid[k + 1].t_ns - t0_ns_) * 1e-9 : 1e300;
+    // Back: the first scan within 0.3 m and 5 deg of the truth after one that was not (the scans
+    // swept before the kidnap are still where the robot was).
+    bool off = false;
+    for (const io::TrajectoryRow& row : rows_) {
+      if (row.t_s < tk || row.t_s >= tk1) continue;
+      const bool near = (row.est.translation() - row.truth.translation()).norm() <= 0.3 &&
+                        std::abs(wrap_pi(row.est.th_rad - row.truth.th_rad)) <= 5.0 * std::numbers::pi / 180.0;
+      if (!near) off = true;
+      else if (off) {
+        reloc[k] = row.t_s - tk;
+        break;
+      }
+    }
+    where.push_back({{"t_s", tk},
+                     {"from", {kid[k].from.x_m, kid[k].from.y_m, kid[k].from.th_rad}},
+                     {"to", {kid[k].to.x_m, kid[k].to.y_m, kid[k].to.th_rad}}});
+  }
+  // A loss counts for the kidnap before it when that one was not yet detected nor relocalized.
+  int false_detections = 0, detected = 0, relocalized = 0;
+  for (int i = 0; i < n_lost; ++i) {
+    const double t = lost_at_s_[static_cast<std::size_t>(i)];
+    bool ours = false;
+    for (std::size_t k = kid.size(); k-- > 0;) {
+      const double tk = static_cast<double>(kid[k].t_ns - t0_ns_) * 1e-9;
+      if (tk > t) continue;
+      ours = detection[k] < 0.0 && (reloc[k] < 0.0 || t - tk <= reloc[k]);
+      if (ours) detection[k] = t - tk;
+      break;
+    }
+    if (!ours) ++false_detections;
+  }
+  for (std::size_t k = 0; k < kid.size(); ++k) {
+    detected += detection[k] >= 0.0 ? 1 : 0;
+    relocalized += reloc[k] >= 0.0 ? 1 : 0;
+  }
+  extra["kidnaps"] = kid.size();
+  extra["kidnaps_detected"] = detected;
+  extra["kidnap_detection_s"] = detection;
+  extra["relocalized"] = relocalized;
+  extra["relocalization_s"] = reloc;
+  extra["false_kidnap_detections"] = false_detections;
+  extra["kidnap_poses"] = where;
+  extra["losses"] = n_lost;
+  extra["relocalizations"] = std::min(n_found_.load(std::memory_order_acquire), kMaxLossEvents);
+  if (final_pass) {  // the localization thread's counters, once it has ended
+    extra["loss_max_disagree_scans"] = loss_->max_disagree_streak();
+    extra["loss_max_starved_scans"] = loss_->max_starved_streak();
   }
 }
 
@@ -1215,6 +1366,7 @@ int Daemon::prepare() {
     dc.baud = cfg_.serial.arcos.baud;
     dc.urg_timer_start_ms = opt_.urg_timer_start_ms;
     dc.events = opt_.sim_events;
+    dc.kidnap_at_s = opt_.kidnap_at_s;
     devices_ = std::make_unique<hil::sim::SimDevices>(*world_, dc, *domain_);
     if (!devices_->open(&err)) {
       std::fprintf(stderr, "splamd: the simulated robot: %s\n", err.c_str());
@@ -1243,6 +1395,12 @@ int Daemon::prepare() {
   graph_ = std::make_unique<core::GraphMapper>(cfg_.graph);
   srt_ = std::make_unique<core::SrtExplorer>(planner_params(cfg_));
   srt_->reset(opt_.seed);
+  loss_ = std::make_unique<core::LossDetector>(cfg_.relocalization);
+  core::GlobalMatcherParams gmp;
+  gmp.T_base_laser = cfg_.localization.T_base_laser;
+  gmp.huber_m = cfg_.localization.huber_m;
+  matcher_ = std::make_unique<core::GlobalMatcher>(gmp);
+  confirmer_ = std::make_unique<core::RelocConfirmer>();
   loc_scan_ = std::make_unique<ScanMsg>();
   latency_us_.assign(kLatencyCapacity, 0.0f);
   latency_e2e_us_.assign(kLatencyCapacity, 0.0f);

@@ -35,6 +35,7 @@ struct DaemonOptions {
   std::string replay_file;            // --replay
   std::string ctl_socket;             // empty: the default place
   bool quiet = false;                 // no status line
+  std::vector<double> kidnap_at_s;    // --kidnap-at (--sim): the true robot teleported at these times
   std::vector<hil::sim::SimEvent> sim_events;  // --sim-event: the simulated robot's battery, its button
   struct Stall {                      // --stall (a test hook): a thread does nothing for a while
     std::string thread;               // "control" or "localization"

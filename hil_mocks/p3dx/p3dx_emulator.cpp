@@ -435,15 +435,17 @@ void P3dxEmulator::queue_config() {
       .u16(static_cast<std::uint16_t>(params_.rot_decel_dps2)).u16(40).u16(20).u16(0)
       .u16(static_cast<std::uint16_t>(params_.accel_mmps2))
       .u16(static_cast<std::uint16_t>(params_.decel_mmps2)).u16(30).u16(10).u16(0)
-      .u8(5).u8(5).u8(0).u8(40).u8(0)
-      // Then, in the order of ARIA's reader (docs/interop.md): no gyro, drift factor 0, aux2/aux3
-      // baud 0, ticks/mm and shutdown voltage not known (0), the firmware, gyro CW/CCW 0,
-      // kinematics delay 0, no lateral axis (5 x 0), charge threshold 0, PDB port 0, gyro rate
-      // limit 0, no high-temperature shutdown (-128), power bits 0, battery type 0, state of
-      // charge low/shutdown 0, no bootloader version, config flags 0, gyro firmware 0.
-      .u8(0).s16(0).u8(0).u8(0).u16(0).u16(0).cstr("splam-p3dx-sim")
-      .u16(0).u16(0).u8(0).u16(0).u16(0).u16(0).u16(0).u16(0).u16(0).u8(0).u16(0)
-      .u8(0x80).u16(0).u8(0).u16(0).u16(0).cstr("").u32(0).s16(0);
+      .u8(5).u8(5).u8(0).u8(40).u8(0);
+  if (params_.config_later_fields) {
+    // Then, in the order of ARIA's reader (docs/interop.md): no gyro, drift factor 0, aux2/aux3
+    // baud 0, ticks/mm and shutdown voltage not known (0), the firmware, gyro CW/CCW 0,
+    // kinematics delay 0, no lateral axis (5 x 0), charge threshold 0, PDB port 0, gyro rate
+    // limit 0, no high-temperature shutdown (-128), power bits 0, battery type 0, state of
+    // charge low/shutdown 0, no bootloader version, config flags 0, gyro firmware 0.
+    w.u8(0).s16(0).u8(0).u8(0).u16(0).u16(0).cstr("splam-p3dx-sim")
+        .u16(0).u16(0).u8(0).u16(0).u16(0).u16(0).u16(0).u16(0).u16(0).u8(0).u16(0)
+        .u8(0x80).u16(0).u8(0).u16(0).u16(0).cstr("").u32(0).s16(0);
+  }
   queue(w.finish());
 }
 

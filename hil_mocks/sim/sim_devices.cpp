@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
+#include <numbers>
+#include <random>
 
 namespace splam::hil::sim {
 
@@ -40,6 +42,7 @@ p3dx::P3dxParams robot_params(const SimDevicesConfig& c) {
   p3dx::P3dxParams::for_subclass(c.subclass, p);
   p.host_baud = c.baud;
   p.seed = c.seed;
+  p.config_later_fields = false;  // the 101-byte CONFIGpac (p3dx_emulator.hpp says why)
   apply_odometry_error(c.odometry, p);
   return p;
 }
@@ -117,6 +120,22 @@ void SimDevices::step_to(rt::TimeNs t_ns) {
     if (e.kind == SimEvent::Kind::kBatteryVolts) robot_.set_battery_v(e.value);
     else robot_.press_motors_button();
   }
+  kidnap_done_.resize(config_.kidnap_at_s.size(), false);
+  for (std::size_t k = 0; k < config_.kidnap_at_s.size(); ++k) {
+    if (kidnap_done_[k] || t_ns - t0_ns_ < static_cast<rt::TimeNs>(config_.kidnap_at_s[k] * 1e9)) continue;
+    kidnap_done_[k] = true;
+    const core::Pose2 from = robot_.telemetry().true_pose;
+    core::Pose2 to;
+    if (!kidnap_pose(k, from, to)) continue;
+    robot_.set_true_pose(to);
+    std::lock_guard<std::mutex> lk(mu_);
+    // The truth jumps at t: the old pose just before, the new one at t (not travelled).
+    truth_.push_back({t_ns - 1, from});
+    truth_.push_back({t_ns, to});
+    history_.add(t_ns - 1, from);
+    history_.add(t_ns, to);
+    kidnaps_.push_back({t_ns, from, to});
+  }
   // The host's bytes, stamped now (the host-to-robot line's time is not modelled).
   for (;;) {
     const drivers::IoResult r = arcos_pty_.read_master(buf, 0);
@@ -136,7 +155,8 @@ void SimDevices::step_to(rt::TimeNs t_ns) {
     std::lock_guard<std::mutex> lk(mu_);
     const core::Pose2& last = truth_.back().pose;
     distance_m_ += (tel.true_pose.translation() - last.translation()).norm();
-    truth_.push_back({t_ns, tel.true_pose});
+    if (truth_.back().t_ns == t_ns) truth_.back().pose = tel.true_pose;  // a kidnap's sample at t
+    else truth_.push_back({t_ns, tel.true_pose});
     // A contact: the disk on a wall, or the emulator's own bumper (between two samples).
     const bool touching = world_.disk_collides(tel.true_pose.translation()) || tel.bumped;
     if (touching && !contact_) ++collisions_;
@@ -242,6 +262,36 @@ int SimDevices::collisions() const {
 double SimDevices::distance_m() const {
   std::lock_guard<std::mutex> lk(mu_);
   return distance_m_;
+}
+
+bool SimDevices::kidnap_pose(std::size_t k, const core::Pose2& from, core::Pose2& to) const {
+  // Seeded by the run's seed and the kidnap's index only: the same run kidnaps to the same place.
+  std::mt19937_64 rng(0xC2B2AE3D27D4EB4Full ^ (static_cast<std::uint64_t>(config_.seed) << 8) ^ k);
+  std::vector<core::Vec2> cells;
+  {
+    std::lock_guard<std::mutex> lk(mu_);
+    for (int j = free_space_.j0(); j < free_space_.j0() + free_space_.ny(); ++j)
+      for (int i = free_space_.i0(); i < free_space_.i0() + free_space_.nx(); ++i) {
+        if (!free_space_.reachable(i, j) || !coverage_.covered(i, j)) continue;
+        const core::Vec2 c = FreeSpace::cell_center(i, j);
+        if ((c - from.translation()).norm() < config_.kidnap_min_distance_m) continue;
+        cells.push_back(c);
+      }
+  }
+  std::shuffle(cells.begin(), cells.end(), rng);
+  for (const core::Vec2& c : cells) {
+    if (world_.disk_collides(c) || world_.clearance_m(c) < config_.kidnap_clearance_m) continue;
+    // A heading at least kidnap_min_turn_rad from the current one, either way.
+    std::uniform_real_distribution<double> u(config_.kidnap_min_turn_rad, 2.0 * std::numbers::pi - config_.kidnap_min_turn_rad);
+    to = core::Pose2{c.x(), c.y(), std::remainder(from.th_rad + u(rng), 2.0 * std::numbers::pi)};
+    return true;
+  }
+  return false;
+}
+
+std::vector<KidnapRecord> SimDevices::kidnaps() const {
+  std::lock_guard<std::mutex> lk(mu_);
+  return kidnaps_;
 }
 
 SimDevices::CommandLog SimDevices::command_log() const {

@@ -45,6 +45,16 @@ struct SimDevicesConfig {
   bool urg_noise = true;
   rt::TimeNs tick_ns = 10 * rt::kNsPerMs;  // pose-history step (the P3DX integrates at 5 ms inside)
   std::vector<SimEvent> events;          // in any order
+  std::vector<double> kidnap_at_s;       // --kidnap-at: the true robot teleported at these times
+  double kidnap_min_distance_m = 3.0;    // ... at least this far from where it is
+  double kidnap_min_turn_rad = 0.7853981633974483;  // ... and turned by at least this (45 deg)
+  double kidnap_clearance_m = 0.5;       // ... onto a covered reachable cell this clear of the walls
+};
+
+/// One kidnap of the simulated robot: where the true robot was, where it was put (odometry untouched).
+struct KidnapRecord {
+  rt::TimeNs t_ns = 0;
+  core::Pose2 from, to;
 };
 
 /// P3DX wheel and wheelbase errors that give the odometry error of [sim.odometry] (its systematic
@@ -94,11 +104,16 @@ class SimDevices {
     rt::TimeNs motors_off_ns = -1;    // motors disabled by the host
   };
   CommandLog command_log() const;
+  /// The kidnaps done so far, in time order.
+  std::vector<KidnapRecord> kidnaps() const;
 
  private:
   void step_to(rt::TimeNs t_ns);
   void pump_p3dx_wire(rt::TimeNs t_ns);
   void queue_p3dx_output(rt::TimeNs t_ns);
+  /// A seeded random pose for kidnap k: a covered, reachable cell clear of the walls, at least
+  /// kidnap_min_distance_m and kidnap_min_turn_rad from `from` (false: no such cell).
+  bool kidnap_pose(std::size_t k, const core::Pose2& from, core::Pose2& to) const;
 
   const World& world_;
   SimDevicesConfig config_;
@@ -120,6 +135,7 @@ class SimDevices {
   rt::TimeNs wire_free_ns_ = 0;
   rt::TimeNs robot_now_ns_ = 0;
   std::vector<bool> event_done_;
+  std::vector<bool> kidnap_done_;
   std::vector<std::uint8_t> out_buf_;
 
   mutable std::mutex mu_;  // the truth below
@@ -133,6 +149,7 @@ class SimDevices {
   double distance_m_ = 0.0;
   double t95_s_ = -1.0, path95_m_ = -1.0;
   CommandLog log_;
+  std::vector<KidnapRecord> kidnaps_;
 };
 
 }  // namespace splam::hil::sim
