@@ -257,7 +257,7 @@ void Localizer::localize(const FeatureSet& fs, const Pose2& T_odom_base, Localiz
   r.residual_rms_m = rms;
   r.degenerate_dims = degenerate;
   if (accepted) {
-    if (params_.update_map) learn_odometry(T_odom_base, T_est, H, degenerate);  // not while lost
+    if (!held_) learn_odometry(T_odom_base, T_est, H, degenerate);  // not while lost (the pose is not to be trusted)
     T_map_base_ = T_est;
     P_ = posterior_covariance(P_pred);
     r.covariance = P_;

@@ -236,8 +236,12 @@ class Localizer {
   /// Removes the map features first seen at or after scan `first_scan` (mapped from a pose found
   /// wrong later: a kidnap detected a few scans late); returns how many.
   int drop_features_since(std::uint64_t first_scan);
-  /// Map update on or off (off: localize against the map as it is, e.g. while lost).
-  void set_update_map(bool on) { params_.update_map = on; }
+  /// Map update on or off while running (off: the daemon is lost; the map and the odometry
+  /// calibration hold until it is found again). LocalizerParams::update_map is the fixed-map mode.
+  void set_update_map(bool on) {
+    params_.update_map = on;
+    held_ = !on;
+  }
   /// The last scans' records, oldest first (capacity 1024).
   int record_count() const;
   const ScanRecord& record(int i) const;
@@ -310,6 +314,7 @@ class Localizer {
   void update_scale_calibration(const Pose2& d_odo, const Pose2& d_est, const Eigen::Matrix3d& H);
 
   LocalizerParams params_;
+  bool held_ = false;  // set_update_map(false): lost, so the odometry is not learnt from the pose either
   bool lock_rotation_ = false;  // solve_pose(): translation only
   // associate(): only map features first seen in these scans (match_submap).
   std::uint64_t assoc_first_lo_ = 0, assoc_first_hi_ = ~std::uint64_t{0};

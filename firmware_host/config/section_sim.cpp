@@ -8,6 +8,7 @@
 namespace splam::host {
 
 void read_section(TableReader& t, hil::sim::SimConfig& c) {
+  t.get("robot_subclass", c.robot_subclass);
   TableReader o = t.sub("odometry");
   hil::sim::OdometryErrorParams& p = c.odometry;
   o.get("scale_error", p.scale_error, -0.5, 0.5);

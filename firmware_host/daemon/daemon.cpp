@@ -213,6 +213,7 @@ class Daemon {
   std::atomic<std::uint64_t> stale_commands_{0}, dropped_scans_{0}, odom_extrapolated_{0};
   std::atomic<std::uint64_t> scans_in_{0};  // scans the scip thread read
   std::atomic<bool> low_battery_return_{false};
+  std::atomic<bool> device_fault_{false};  // a fault a restart cannot cure: exit kExitDevice
   std::atomic<std::uint64_t> control_deadline_misses_{0}, localization_deadline_misses_{0};
   std::vector<std::uint8_t> stalls_done_;  // one byte a stall, each touched by its own thread only
   void stall_if_due(const char* thread);
@@ -399,6 +400,11 @@ void Daemon::arcos_thread() {
     }
     const std::uint32_t ev = client.take_events();
     if (ev & drivers::arcos::kEventConnected) event("p3dx: connected (%s)", client.identity().subclass.c_str());
+    if ((ev & drivers::arcos::kEventUnknownSubclass) && !device_fault_.exchange(true)) {
+      // Not a P3DX: its speeds and odometry factors are unknown here; a restart cannot cure it.
+      event("p3dx: %s", client.last_error().c_str());
+      begin_shutdown("the robot on the ARCOS link is not a P3DX");
+    }
     if (ev & drivers::arcos::kEventLinkLost) event("p3dx: link lost");
     if (ev & drivers::arcos::kEventReconnected) event("p3dx: reconnected");
     if (ev & drivers::arcos::kEventBumper) event("p3dx: bumper");
@@ -1364,6 +1370,7 @@ int Daemon::prepare() {
     dc.seed = opt_.seed;
     dc.odometry = cfg_.sim.odometry;
     dc.baud = cfg_.serial.arcos.baud;
+    dc.subclass = cfg_.sim.robot_subclass;
     dc.urg_timer_start_ms = opt_.urg_timer_start_ms;
     dc.events = opt_.sim_events;
     dc.kidnap_at_s = opt_.kidnap_at_s;
@@ -1483,6 +1490,7 @@ int Daemon::run() {
     events_.event(static_cast<double>(end_ns - t0_ns_) * 1e-9, "internal error: every thread waits on nothing: " + sim_domain_->deadlock_report());
     exit_code_ = kExitInternal;
   }
+  if (device_fault_.load() && exit_code_ == kExitOk) exit_code_ = kExitDevice;
   write_outputs(true);
   if (devices_) {
     const auto log = devices_->command_log();

@@ -2,6 +2,7 @@
 // The simulated robot's own settings, read from the [sim] section of config/sim.toml
 // (firmware_host/config/section_sim.cpp): what the lockstep harness needs beyond the features,
 // localization and map sections it shares with the real robot.
+#include <string>
 
 namespace splam::hil::sim {
 
@@ -20,6 +21,9 @@ struct OdometryErrorParams {
 /// [sim]: [sim.odometry] is OdometryErrorParams.
 struct SimConfig {
   OdometryErrorParams odometry;
+  // The subclass the simulated robot names in its SYNC2 reply: another robot's (e.g. "p3at")
+  // tests that the daemon refuses it.
+  std::string robot_subclass = "p3dx-sh";
 };
 
 }  // namespace splam::hil::sim

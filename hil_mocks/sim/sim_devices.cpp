@@ -39,7 +39,7 @@ namespace {
 
 p3dx::P3dxParams robot_params(const SimDevicesConfig& c) {
   p3dx::P3dxParams p;
-  p3dx::P3dxParams::for_subclass(c.subclass, p);
+  if (!p3dx::P3dxParams::for_subclass(c.subclass, p)) p.subclass = c.subclass;  // another robot: its name only
   p.host_baud = c.baud;
   p.seed = c.seed;
   p.config_later_fields = false;  // the 101-byte CONFIGpac (p3dx_emulator.hpp says why)

@@ -303,6 +303,20 @@ TEST_CASE("splamd --sim: the robot's own motors button holds it; the daemon neve
   fs::remove_all(d);
 }
 
+TEST_CASE("splamd --sim: a robot that is not a P3DX is refused by name, with the device exit code") {
+  const fs::path d = fresh_dir("p3at");
+  std::ofstream(d / "p3at.toml") << slurp(splam::test::source_dir() / "config" / "sim.toml")
+                                  << "\n[sim]\nrobot_subclass = \"p3at\"\n";
+  CHECK(run({"--sim", "--config", (d / "p3at.toml").string(), "--quiet", "--duration", "20", "--out",
+             (d / "out").string()},
+            d / "log") == 69);
+  const std::string events = slurp(d / "out" / "events.log");
+  INFO(events);
+  CHECK(events.find("p3at") != std::string::npos);
+  CHECK(events.find("shutting down: the robot on the ARCOS link is not a P3DX") != std::string::npos);
+  fs::remove_all(d);
+}
+
 TEST_CASE("splamd: bad input gets the exit code of the README's table and a message naming it") {
   const fs::path d = fresh_dir("bad");
   CHECK(run({"--frobnicate"}, d / "usage.log") == 64);
