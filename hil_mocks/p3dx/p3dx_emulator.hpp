@@ -63,10 +63,10 @@ struct P3dxParams {
   // driving again. true: the manual's rule (MAN-AROS p.43, not checked on hardware), the robot
   // revives and accelerates back to its last commanded speed.
   bool watchdog_revives_last_speed = false;
-  // The CONFIGpac's fields after autobaud (AMRISim's 124 bytes; p3dx-sim sends them). false: the
-  // 101 bytes the emulator sent before, which the simulated robot of splamd --sim keeps: its
-  // runs are chaotic in the start time, and 62 ms more on a 9600-baud line took corridors seed 1
-  // from 0.035 m to 0.54 m ATE (docs/daemon.md).
+  // The CONFIGpac's fields after autobaud, in the order ARIA reads them (59 bytes more; p3dx-sim
+  // sends them). false: the 101 bytes the emulator sent before, which the simulated robot of
+  // splamd --sim keeps: its runs are chaotic in the start time, and 62 ms more on a 9600-baud line
+  // took corridors seed 1 from 0.035 m to 0.54 m ATE (docs/daemon.md).
   bool config_later_fields = true;
   TimeNs physics_step_ns = 5'000'000;   // integration step inside step()
   double battery_v = 13.0;
