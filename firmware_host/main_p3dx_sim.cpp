@@ -137,13 +137,4 @@ int run(int argc, char** argv) {
 
 }  // namespace
 
-int main(int argc, char** argv) {
-  try {
-    return run(argc, argv);
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "p3dx-sim: internal error: %s\n", e.what());
-  } catch (...) {
-    std::fputs("p3dx-sim: internal error: an unknown exception\n", stderr);
-  }
-  return splam::host::kExitInternal;
-}
+int main(int argc, char** argv) { return splam::host::guarded_main("p3dx-sim", run, argc, argv); }

@@ -126,13 +126,4 @@ int run(int argc, char** argv) {
 
 }  // namespace
 
-int main(int argc, char** argv) {
-  try {
-    return run(argc, argv);
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "robot-sim: internal error: %s\n", e.what());
-  } catch (...) {
-    std::fputs("robot-sim: internal error: an unknown exception\n", stderr);
-  }
-  return splam::host::kExitInternal;
-}
+int main(int argc, char** argv) { return splam::host::guarded_main("robot-sim", run, argc, argv); }

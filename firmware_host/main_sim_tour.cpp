@@ -422,13 +422,4 @@ int run(int argc, char** argv) {
 
 }  // namespace
 
-int main(int argc, char** argv) {
-  try {
-    return run(argc, argv);
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "sim-tour: internal error: %s\n", e.what());
-  } catch (...) {
-    std::fputs("sim-tour: internal error: an unknown exception\n", stderr);
-  }
-  return kExitInternal;
-}
+int main(int argc, char** argv) { return splam::host::guarded_main("sim-tour", run, argc, argv); }

@@ -190,13 +190,4 @@ int run(int argc, char** argv) {
 
 }  // namespace
 
-int main(int argc, char** argv) {
-  try {
-    return run(argc, argv);
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "splam-offline: internal error: %s\n", e.what());
-  } catch (...) {
-    std::fputs("splam-offline: internal error: an unknown exception\n", stderr);
-  }
-  return splam::host::kExitInternal;
-}
+int main(int argc, char** argv) { return splam::host::guarded_main("splam-offline", run, argc, argv); }

@@ -270,13 +270,4 @@ int run(int argc, char** argv) {
 
 }  // namespace
 
-int main(int argc, char** argv) {
-  try {
-    return run(argc, argv);
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "splam-world-demo: internal error: %s\n", e.what());
-  } catch (...) {
-    std::fputs("splam-world-demo: internal error: an unknown exception\n", stderr);
-  }
-  return kExitInternal;
-}
+int main(int argc, char** argv) { return splam::host::guarded_main("splam-world-demo", run, argc, argv); }

@@ -101,13 +101,4 @@ int run(int argc, char** argv) {
 
 }  // namespace
 
-int main(int argc, char** argv) {
-  try {
-    return run(argc, argv);
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "urg-sim: internal error: %s\n", e.what());
-  } catch (...) {
-    std::fputs("urg-sim: internal error: an unknown exception\n", stderr);
-  }
-  return kExitInternal;
-}
+int main(int argc, char** argv) { return splam::host::guarded_main("urg-sim", run, argc, argv); }

@@ -1,6 +1,9 @@
 #pragma once
 // The exit codes of every splamd executable (the README's table). The values follow sysexits.h,
 // so shells and systemd's RestartPreventExitStatus= can tell them apart.
+#include <cstdio>
+#include <exception>
+
 namespace splam::host {
 
 enum ExitCode : int {
@@ -11,5 +14,19 @@ enum ExitCode : int {
   kExitInternal = 70,  // a bug: an invariant broken, an exception escaped
   kExitConfig = 78,    // the config is missing, malformed or inconsistent
 };
+
+/// Every executable's main(): run(argc, argv), and an exception that escapes it reported under
+/// the tool's name as an internal error.
+template <typename Run>
+int guarded_main(const char* tool, Run&& run, int argc, char** argv) {
+  try {
+    return run(argc, argv);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "%s: internal error: %s\n", tool, e.what());
+  } catch (...) {
+    std::fprintf(stderr, "%s: internal error: an unknown exception\n", tool);
+  }
+  return kExitInternal;
+}
 
 }  // namespace splam::host

@@ -158,12 +158,12 @@ TEST_CASE("splam-eval exit codes: usage 64, a missing or malformed log or relati
   const std::string clf = (dir / "ten.clf").string();
   CHECK(run("relations " + clf + " " + (dir / "ok.relations").string()) == splam::host::kExitOk);
   CHECK(run("--help") == splam::host::kExitOk);
-  for (const std::string args : {std::string(""), std::string("score a b"), "relations " + clf,
+  for (const std::string& args : {std::string(""), std::string("score a b"), "relations " + clf,
                                  "relations " + clf + " " + (dir / "ok.relations").string() + " --slot gps"}) {
     INFO(args);
     CHECK(run(args) == splam::host::kExitUsage);
   }
-  for (const std::string args : {"relations " + (dir / "absent.clf").string() + " " + (dir / "ok.relations").string(),
+  for (const std::string& args : {"relations " + (dir / "absent.clf").string() + " " + (dir / "ok.relations").string(),
                                  "relations " + (dir / "bad.clf").string() + " " + (dir / "ok.relations").string(),
                                  "relations " + clf + " " + (dir / "absent.relations").string(),
                                  "relations " + clf + " " + (dir / "bad.relations").string(),

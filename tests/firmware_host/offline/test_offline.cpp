@@ -325,7 +325,7 @@ TEST_CASE("splam-offline exit codes: usage 64, a missing log 65, an output folde
     f << "not a folder\n";
   }
   const std::string log = (dir / "room.clf").string();
-  for (const std::string args : {std::string("--bogus"), std::string("--out ") + (dir / "out").string(),
+  for (const std::string& args : {std::string("--bogus"), std::string("--out ") + (dir / "out").string(),
                                  "--carmen " + log + " --out " + (dir / "out").string() + " --max-scans x",
                                  "--carmen " + log + " --out"}) {
     INFO(args);
