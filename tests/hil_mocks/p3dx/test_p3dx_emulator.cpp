@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "arcos_bytes.hpp"
 #include "drivers/arcos/arcos_codec.hpp"
 #include "hil_mocks/p3dx/p3dx_emulator.hpp"
 #include "hil_mocks/p3dx/p3dx_wire.hpp"
@@ -20,16 +21,7 @@ namespace {
 
 constexpr TimeNs kMs = 1'000'000;
 
-Bytes cmd(arcos::Cmd c) {
-  arcos::Frame f;
-  arcos::encode(c, f);
-  return Bytes(f.view().begin(), f.view().end());
-}
-Bytes cmd_int(arcos::Cmd c, int v) {
-  arcos::Frame f;
-  arcos::encode_int(c, v, f);
-  return Bytes(f.view().begin(), f.view().end());
-}
+using splam::hil::test::arcos_bytes;
 
 // Drives an emulator on simulated time and decodes its output with the driver's codec.
 struct Harness {
@@ -79,10 +71,10 @@ struct Harness {
   }
   void open_session(bool with_arg = true) {
     send({0x57, 0x4D, 0x53, 0x32, 0x0D});  // ARIA's radio-modem junk
-    send(cmd(arcos::Cmd::kSync0));
-    send(cmd(arcos::Cmd::kSync1));
-    send(cmd(arcos::Cmd::kSync2));
-    send(with_arg ? cmd_int(arcos::Cmd::kOpen, 1) : cmd(arcos::Cmd::kOpen));
+    send(arcos_bytes(arcos::Cmd::kSync0));
+    send(arcos_bytes(arcos::Cmd::kSync1));
+    send(arcos_bytes(arcos::Cmd::kSync2));
+    send(with_arg ? arcos_bytes(arcos::Cmd::kOpen, 1) : arcos_bytes(arcos::Cmd::kOpen));
     collect();
   }
 };
@@ -140,12 +132,12 @@ TEST_CASE("p3dx wire: the emulator's receiver reads the golden client frames aft
 TEST_CASE("p3dx emulator: handshake, identity, SIPs only between OPEN and CLOSE", "[hil][p3dx]") {
   for (bool with_arg : {false, true}) {
     Harness h;
-    h.send(cmd(arcos::Cmd::kSync0));
+    h.send(arcos_bytes(arcos::Cmd::kSync0));
     h.collect();
     REQUIRE(h.packets.size() == 1);
     CHECK(h.packets[0].type == 0);
-    h.send(cmd(arcos::Cmd::kSync1));
-    h.send(cmd(arcos::Cmd::kSync2));
+    h.send(arcos_bytes(arcos::Cmd::kSync1));
+    h.send(arcos_bytes(arcos::Cmd::kSync2));
     h.collect();
     REQUIRE(h.packets.size() == 3);
     CHECK(h.packets[1].type == 1);
@@ -155,7 +147,7 @@ TEST_CASE("p3dx emulator: handshake, identity, SIPs only between OPEN and CLOSE"
     CHECK(id.subclass == "p3dx-sh");
     h.run_ms(500);
     CHECK(h.sips() == 0);  // nothing before OPEN
-    h.send(with_arg ? cmd_int(arcos::Cmd::kOpen, 1) : cmd(arcos::Cmd::kOpen));
+    h.send(with_arg ? arcos_bytes(arcos::Cmd::kOpen, 1) : arcos_bytes(arcos::Cmd::kOpen));
     h.run_ms(1000);
     CHECK(h.sips() >= 10);
     CHECK(h.sips() <= 11);
@@ -164,7 +156,7 @@ TEST_CASE("p3dx emulator: handshake, identity, SIPs only between OPEN and CLOSE"
     CHECK(s.battery_dv == 130);
     CHECK(s.sonar_count == 16);
     CHECK(s.has(arcos::SipTail::kStateOfCharge));
-    h.send(with_arg ? cmd_int(arcos::Cmd::kClose, 1) : cmd(arcos::Cmd::kClose));
+    h.send(with_arg ? arcos_bytes(arcos::Cmd::kClose, 1) : arcos_bytes(arcos::Cmd::kClose));
     const int before = h.sips();
     h.run_ms(500);
     CHECK(h.sips() == before);
@@ -173,14 +165,14 @@ TEST_CASE("p3dx emulator: handshake, identity, SIPs only between OPEN and CLOSE"
 
 TEST_CASE("p3dx emulator: out-of-sequence SYNC restarts, SYNC0 while open is a PULSE", "[hil][p3dx]") {
   Harness h;
-  h.send(cmd(arcos::Cmd::kSync1));  // no SYNC0 first
+  h.send(arcos_bytes(arcos::Cmd::kSync1));  // no SYNC0 first
   h.collect();
   CHECK(h.packets.empty());
   h.open_session();
   h.run_ms(200);
   const int sips = h.sips();
   CHECK(sips >= 2);
-  h.send(cmd(arcos::Cmd::kSync0));  // a new client that does not know the robot is open
+  h.send(arcos_bytes(arcos::Cmd::kSync0));  // a new client that does not know the robot is open
   h.run_ms(200);
   CHECK(h.sips() > sips);           // still streaming: the client sees SIPs and must CLOSE
   CHECK(h.emu.telemetry().open);
@@ -193,7 +185,7 @@ TEST_CASE("p3dx emulator: subclass p3dx answers with its name and CONFIGpac", "[
   CHECK_FALSE(P3dxParams::for_subclass("box", p));
   Harness h(p);
   h.open_session();
-  h.send(cmd_int(arcos::Cmd::kConfig, 1));
+  h.send(arcos_bytes(arcos::Cmd::kConfig, 1));
   h.run_ms(150);
   arcos::SyncReply id;
   REQUIRE(arcos::decode_sync_reply(h.packets[2], id) == arcos::DecodeStatus::kOk);
@@ -212,14 +204,14 @@ TEST_CASE("p3dx emulator: subclass p3dx answers with its name and CONFIGpac", "[
 TEST_CASE("p3dx emulator: no motion before ENABLE 1, then acceleration within the limit", "[hil][p3dx]") {
   Harness h;
   h.open_session();
-  h.send(cmd_int(arcos::Cmd::kVel, 300));
+  h.send(arcos_bytes(arcos::Cmd::kVel, 300));
   for (int i = 0; i < 10; ++i) {  // keep the watchdog fed
     h.run_ms(100);
-    h.send(cmd(arcos::Cmd::kPulse));
+    h.send(arcos_bytes(arcos::Cmd::kPulse));
   }
   CHECK(h.emu.true_pose().x_m == Approx(test::kHallStart.x_m));
-  h.send(cmd_int(arcos::Cmd::kEnable, 1));
-  h.send(cmd_int(arcos::Cmd::kVel, 300));
+  h.send(arcos_bytes(arcos::Cmd::kEnable, 1));
+  h.send(arcos_bytes(arcos::Cmd::kVel, 300));
   h.run_ms(500);
   // Default 300 mm/s^2: 150 mm/s after 0.5 s.
   CHECK(h.emu.telemetry().v_mmps == Approx(150.0).margin(5.0));
@@ -232,8 +224,8 @@ TEST_CASE("p3dx emulator: no motion before ENABLE 1, then acceleration within th
   const double x_after = h.emu.true_pose().x_m;
   CHECK(x_after > test::kHallStart.x_m + 0.25);
   // SETA changes the limit: a new target ramps at the new rate.
-  h.send(cmd_int(arcos::Cmd::kSetA, -1000));
-  h.send(cmd_int(arcos::Cmd::kVel, 0));
+  h.send(arcos_bytes(arcos::Cmd::kSetA, -1000));
+  h.send(arcos_bytes(arcos::Cmd::kVel, 0));
   h.run_ms(100);
   CHECK(h.emu.telemetry().v_mmps == Approx(200.0).margin(5.0));
 }
@@ -243,8 +235,8 @@ TEST_CASE("p3dx emulator: the 2 s watchdog stops the robot and the next packet r
   p.watchdog_revives_last_speed = true;  // the manual's rule; the default is in test_p3dx_interop.cpp
   Harness h(p);
   h.open_session();
-  h.send(cmd_int(arcos::Cmd::kEnable, 1));
-  h.send(cmd_int(arcos::Cmd::kVel, 200));
+  h.send(arcos_bytes(arcos::Cmd::kEnable, 1));
+  h.send(arcos_bytes(arcos::Cmd::kVel, 200));
   const TimeNs last_packet = h.now;
   h.run_ms(1900);
   CHECK(h.emu.telemetry().v_mmps == Approx(200.0));
@@ -257,7 +249,7 @@ TEST_CASE("p3dx emulator: the 2 s watchdog stops the robot and the next packet r
   CHECK(h.emu.telemetry().watchdog_tripped);
   CHECK(stopped_at - last_packet > 2000 * kMs);
   CHECK(stopped_at - last_packet <= 2500 * kMs);
-  h.send(cmd(arcos::Cmd::kPulse));
+  h.send(arcos_bytes(arcos::Cmd::kPulse));
   h.run_ms(1000);
   CHECK_FALSE(h.emu.telemetry().watchdog_tripped);
   CHECK(h.emu.telemetry().v_mmps == Approx(200.0));  // back to the last commanded speed
@@ -266,11 +258,11 @@ TEST_CASE("p3dx emulator: the 2 s watchdog stops the robot and the next packet r
 TEST_CASE("p3dx emulator: driving into a wall bumps, stalls and stops odometry", "[hil][p3dx]") {
   Harness h({}, test::kSmallRoom);  // a 4 m room, start at 1 m from the left wall facing +x
   h.open_session();
-  h.send(cmd_int(arcos::Cmd::kEnable, 1));
-  h.send(cmd_int(arcos::Cmd::kVel, 400));
+  h.send(arcos_bytes(arcos::Cmd::kEnable, 1));
+  h.send(arcos_bytes(arcos::Cmd::kVel, 400));
   for (int i = 0; i < 150; ++i) {
     h.run_ms(100);
-    h.send(cmd(arcos::Cmd::kPulse));
+    h.send(arcos_bytes(arcos::Cmd::kPulse));
   }
   const auto t = h.emu.telemetry();
   CHECK(t.bumped);
@@ -284,10 +276,10 @@ TEST_CASE("p3dx emulator: driving into a wall bumps, stalls and stops odometry",
   CHECK(s.right_stalled());
   CHECK(s.lvel_raw == 0);
   // Backing away clears it.
-  h.send(cmd_int(arcos::Cmd::kVel, -200));
+  h.send(arcos_bytes(arcos::Cmd::kVel, -200));
   for (int i = 0; i < 10; ++i) {
     h.run_ms(100);
-    h.send(cmd(arcos::Cmd::kPulse));
+    h.send(arcos_bytes(arcos::Cmd::kPulse));
   }
   CHECK_FALSE(h.emu.telemetry().bumped);
   CHECK_FALSE(h.emu.telemetry().stalled);
@@ -299,11 +291,11 @@ TEST_CASE("p3dx emulator: odometry error is systematic and random as configured"
   p.right_wheel_error = 0.0;
   Harness h(p);
   h.open_session();
-  h.send(cmd_int(arcos::Cmd::kEnable, 1));
-  h.send(cmd_int(arcos::Cmd::kVel, 500));
+  h.send(arcos_bytes(arcos::Cmd::kEnable, 1));
+  h.send(arcos_bytes(arcos::Cmd::kVel, 500));
   for (int i = 0; i < 100; ++i) {
     h.run_ms(100);
-    h.send(cmd(arcos::Cmd::kPulse));
+    h.send(arcos_bytes(arcos::Cmd::kPulse));
   }
   const auto t = h.emu.telemetry();
   // Odometry: straight along x. Truth: turned clockwise by (d_r - d_l) / B = -0.01 d / B.
@@ -321,11 +313,11 @@ TEST_CASE("p3dx emulator: odometry error is systematic and random as configured"
     q.seed = seed;
     Harness g(q);
     g.open_session();
-    g.send(cmd_int(arcos::Cmd::kEnable, 1));
-    g.send(cmd_int(arcos::Cmd::kVel, 500));
+    g.send(arcos_bytes(arcos::Cmd::kEnable, 1));
+    g.send(arcos_bytes(arcos::Cmd::kVel, 500));
     for (int i = 0; i < 60; ++i) {
       g.run_ms(100);
-      g.send(cmd(arcos::Cmd::kPulse));
+      g.send(arcos_bytes(arcos::Cmd::kPulse));
     }
     const auto tg = g.emu.telemetry();
     (seed == 1 ? y1 : y2) = tg.true_pose.y_m - test::kHallStart.y_m;
@@ -341,15 +333,15 @@ TEST_CASE("p3dx emulator: position counters wrap at 15 bits", "[hil][p3dx]") {
   REQUIRE(P3dxParams::for_subclass("p3dx", p));
   Harness h(p);
   h.open_session();
-  h.send(cmd_int(arcos::Cmd::kSetV, 2000));
-  h.send(cmd_int(arcos::Cmd::kSetA, 2000));
-  h.send(cmd_int(arcos::Cmd::kEnable, 1));
-  h.send(cmd_int(arcos::Cmd::kVel, 1500));
+  h.send(arcos_bytes(arcos::Cmd::kSetV, 2000));
+  h.send(arcos_bytes(arcos::Cmd::kSetA, 2000));
+  h.send(arcos_bytes(arcos::Cmd::kEnable, 1));
+  h.send(arcos_bytes(arcos::Cmd::kVel, 1500));
   bool wrapped = false;
   std::uint16_t prev = 0;
   for (int i = 0; i < 130 && !wrapped; ++i) {  // 16.5 m at 1.5 m/s needs ~11 s
     h.run_ms(100);
-    h.send(cmd(arcos::Cmd::kPulse));
+    h.send(arcos_bytes(arcos::Cmd::kPulse));
     const arcos::Sip s = h.last_sip();
     if (s.xpos_raw < prev) wrapped = true;
     prev = s.xpos_raw;

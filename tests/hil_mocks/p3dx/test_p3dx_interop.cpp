@@ -9,6 +9,7 @@
 #include <numbers>
 #include <vector>
 
+#include "arcos_bytes.hpp"
 #include "drivers/arcos/arcos_codec.hpp"
 #include "hil_mocks/p3dx/p3dx_emulator.hpp"
 #include "hil_world_fixtures.hpp"
@@ -24,16 +25,7 @@ namespace {
 constexpr TimeNs kMs = 1'000'000;
 constexpr double kDeg = std::numbers::pi / 180.0;
 
-Bytes frame(arcos::Cmd c) {
-  arcos::Frame f;
-  arcos::encode(c, f);
-  return Bytes(f.view().begin(), f.view().end());
-}
-Bytes frame_int(arcos::Cmd c, int v) {
-  arcos::Frame f;
-  arcos::encode_int(c, v, f);
-  return Bytes(f.view().begin(), f.view().end());
-}
+using splam::hil::test::arcos_bytes;
 
 struct Bench {
   World world = World::load_string(test::kHall30m, "hall");
@@ -51,7 +43,7 @@ struct Bench {
   void run_ms(TimeNs ms, bool pulse = true) {
     for (TimeNs t = 0; t < ms; t += 10) {
       now += 10 * kMs;
-      if (pulse && now - last_pulse >= 500 * kMs) send(frame(arcos::Cmd::kPulse));
+      if (pulse && now - last_pulse >= 500 * kMs) send(arcos_bytes(arcos::Cmd::kPulse));
       emu.step(now);
       Bytes out;
       emu.take_output(out);
@@ -61,11 +53,11 @@ struct Bench {
     }
   }
   void open_and_enable() {
-    send(frame(arcos::Cmd::kSync0));
-    send(frame(arcos::Cmd::kSync1));
-    send(frame(arcos::Cmd::kSync2));
-    send(frame_int(arcos::Cmd::kOpen, 1));
-    send(frame_int(arcos::Cmd::kEnable, 1));
+    send(arcos_bytes(arcos::Cmd::kSync0));
+    send(arcos_bytes(arcos::Cmd::kSync1));
+    send(arcos_bytes(arcos::Cmd::kSync2));
+    send(arcos_bytes(arcos::Cmd::kOpen, 1));
+    send(arcos_bytes(arcos::Cmd::kEnable, 1));
     run_ms(100);
   }
   double odo_th_deg() const { return emu.telemetry().odom_pose_mm.th_rad / kDeg; }
@@ -77,7 +69,7 @@ struct Bench {
 TEST_CASE("p3dx interop: MOVE 500 in ARIA's bytes drives 0.5 m with the configured speed and ramps", "[hil][p3dx][interop]") {
   // ARIA's move(500): FA FB 06 08 3B F4 01 FC 3C (the issue's capture); our codec agrees.
   const Bytes move500 = {0xFA, 0xFB, 0x06, 0x08, 0x3B, 0xF4, 0x01, 0xFC, 0x3C};
-  REQUIRE(frame_int(arcos::Cmd::kMove, 500) == move500);
+  REQUIRE(arcos_bytes(arcos::Cmd::kMove, 500) == move500);
   Bench b;
   b.open_and_enable();
   const core::Pose2 start = b.emu.true_pose();
@@ -92,9 +84,9 @@ TEST_CASE("p3dx interop: MOVE 500 in ARIA's bytes drives 0.5 m with the configur
   CHECK(b.max_v > 300.0);
   CHECK(b.max_v <= 400.0);
   // Backwards, at a speed limited by SETV.
-  b.send(frame_int(arcos::Cmd::kSetV, 150));
+  b.send(arcos_bytes(arcos::Cmd::kSetV, 150));
   b.max_v = 0.0;
-  b.send(frame_int(arcos::Cmd::kMove, -300));
+  b.send(arcos_bytes(arcos::Cmd::kMove, -300));
   b.run_ms(5000);
   CHECK(b.emu.telemetry().odom_pose_mm.x_m == Approx(200.0).margin(1.0));
   CHECK(b.max_v <= 150.0 + 1e-9);
@@ -105,19 +97,19 @@ TEST_CASE("p3dx interop: HEAD turns to an absolute heading, DHEAD by a relative 
   Bench b;
   b.open_and_enable();
   const double th0 = b.true_th_deg();
-  b.send(frame_int(arcos::Cmd::kSetRv, 60));
-  b.send(frame_int(arcos::Cmd::kHead, 90));
+  b.send(arcos_bytes(arcos::Cmd::kSetRv, 60));
+  b.send(arcos_bytes(arcos::Cmd::kHead, 90));
   b.run_ms(4000);
   CHECK(b.odo_th_deg() == Approx(90.0).margin(0.3));
   CHECK(b.true_th_deg() - th0 == Approx(90.0).margin(0.3));
   CHECK(b.emu.telemetry().w_dps == 0.0);
   CHECK(b.max_w <= 60.0 + 1e-9);
   CHECK(b.max_w > 50.0);
-  b.send(frame_int(arcos::Cmd::kDHead, -45));  // 1B 2D 00: a negative int
+  b.send(arcos_bytes(arcos::Cmd::kDHead, -45));  // 1B 2D 00: a negative int
   b.run_ms(3000);
   CHECK(b.odo_th_deg() == Approx(45.0).margin(0.3));
   // HEAD takes the shorter way: from 45 to -170 is +145 (not -215).
-  b.send(frame_int(arcos::Cmd::kHead, -170));
+  b.send(arcos_bytes(arcos::Cmd::kHead, -170));
   b.run_ms(5000);
   CHECK(b.odo_th_deg() == Approx(190.0).margin(0.3));  // counter frame, unwrapped: +145
   CHECK(b.true_th_deg() - th0 == Approx(-170.0).margin(0.3));
@@ -128,10 +120,10 @@ TEST_CASE("p3dx interop: HEAD turns to an absolute heading, DHEAD by a relative 
 TEST_CASE("p3dx interop: a later velocity command cancels a position move", "[hil][p3dx][interop]") {
   Bench b;
   b.open_and_enable();
-  b.send(frame_int(arcos::Cmd::kMove, 3000));
+  b.send(arcos_bytes(arcos::Cmd::kMove, 3000));
   b.run_ms(1000);
   CHECK(b.emu.telemetry().v_mmps > 200.0);
-  b.send(frame_int(arcos::Cmd::kVel, 0));  // VEL cancels MOVE
+  b.send(arcos_bytes(arcos::Cmd::kVel, 0));  // VEL cancels MOVE
   b.run_ms(3000);
   const double x = b.emu.telemetry().odom_pose_mm.x_m;
   CHECK(b.emu.telemetry().v_mmps == 0.0);
@@ -139,18 +131,18 @@ TEST_CASE("p3dx interop: a later velocity command cancels a position move", "[hi
   b.run_ms(2000);
   CHECK(b.emu.telemetry().odom_pose_mm.x_m == Approx(x));  // stays cancelled
   // RVEL cancels HEAD; the translation is independent of the rotation.
-  b.send(frame_int(arcos::Cmd::kHead, 170));
+  b.send(arcos_bytes(arcos::Cmd::kHead, 170));
   b.run_ms(500);
-  b.send(frame_int(arcos::Cmd::kRVel, 0));
+  b.send(arcos_bytes(arcos::Cmd::kRVel, 0));
   b.run_ms(3000);
   const double th = b.odo_th_deg();
   CHECK(th < 100.0);
   CHECK(b.emu.telemetry().w_dps == 0.0);
   // STOP cancels both.
-  b.send(frame_int(arcos::Cmd::kMove, 2000));
-  b.send(frame_int(arcos::Cmd::kDHead, 90));
+  b.send(arcos_bytes(arcos::Cmd::kMove, 2000));
+  b.send(arcos_bytes(arcos::Cmd::kDHead, 90));
   b.run_ms(800);
-  b.send(frame(arcos::Cmd::kStop));
+  b.send(arcos_bytes(arcos::Cmd::kStop));
   b.run_ms(3000);
   CHECK(b.emu.telemetry().v_mmps == 0.0);
   CHECK(b.emu.telemetry().w_dps == 0.0);
@@ -160,7 +152,7 @@ TEST_CASE("p3dx interop: a later velocity command cancels a position move", "[hi
 TEST_CASE("p3dx interop: a watchdog-stopped robot stays stopped when a reconnecting client sends SYNC0", "[hil][p3dx][interop]") {
   Bench b;
   b.open_and_enable();
-  b.send(frame_int(arcos::Cmd::kVel, 300));
+  b.send(arcos_bytes(arcos::Cmd::kVel, 300));
   b.run_ms(1500);
   REQUIRE(b.emu.telemetry().v_mmps == Approx(300.0));
   b.run_ms(2500, /*pulse=*/false);  // the client died: the watchdog stops the robot
@@ -168,14 +160,14 @@ TEST_CASE("p3dx interop: a watchdog-stopped robot stays stopped when a reconnect
   REQUIRE(b.emu.telemetry().v_mmps == 0.0);
   // A new client: SYNC0 (the same bytes as PULSE, the robot cannot tell them apart).
   b.max_v = 0.0;
-  b.send(frame(arcos::Cmd::kSync0));
+  b.send(arcos_bytes(arcos::Cmd::kSync0));
   b.run_ms(1000, false);
   CHECK_FALSE(b.emu.telemetry().watchdog_tripped);
   CHECK(b.max_v == 0.0);
   CHECK(b.emu.telemetry().target_v_mmps == 0.0);
   // The SIPs it streams say "stopped", so ARIA-like clients CLOSE and connect afresh; a new
   // velocity command drives again.
-  b.send(frame_int(arcos::Cmd::kVel, 200));
+  b.send(arcos_bytes(arcos::Cmd::kVel, 200));
   b.run_ms(1500);
   CHECK(b.emu.telemetry().v_mmps == Approx(200.0));
 }
@@ -183,11 +175,11 @@ TEST_CASE("p3dx interop: a watchdog-stopped robot stays stopped when a reconnect
 TEST_CASE("p3dx interop: a new session starts with zero target velocity", "[hil][p3dx][interop]") {
   Bench b;
   b.open_and_enable();
-  b.send(frame_int(arcos::Cmd::kVel, 300));
-  b.send(frame_int(arcos::Cmd::kMove, 2000));
+  b.send(arcos_bytes(arcos::Cmd::kVel, 300));
+  b.send(arcos_bytes(arcos::Cmd::kMove, 2000));
   b.run_ms(500);
   // A client that reconnects through CLOSE, SYNC0..OPEN, ENABLE 1 finds the robot at rest.
-  b.send(frame(arcos::Cmd::kClose));
+  b.send(arcos_bytes(arcos::Cmd::kClose));
   b.open_and_enable();
   b.max_v = 0.0;
   b.run_ms(2000);
@@ -198,7 +190,7 @@ TEST_CASE("p3dx interop: a new session starts with zero target velocity", "[hil]
 TEST_CASE("p3dx interop: the CONFIGpac carries the later fields and decodes to the end", "[hil][p3dx][interop]") {
   Bench b;
   b.open_and_enable();
-  b.emu.receive(frame_int(arcos::Cmd::kConfig, 1), b.now);
+  b.emu.receive(arcos_bytes(arcos::Cmd::kConfig, 1), b.now);
   Bytes out;
   b.emu.take_output(out);
   arcos::PacketParser parser;

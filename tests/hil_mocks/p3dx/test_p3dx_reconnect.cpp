@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "drivers/arcos/arcos_client.hpp"
+#include "arcos_bytes.hpp"
 #include "drivers/arcos/arcos_codec.hpp"
 #include "drivers/serial/serial_port.hpp"
 #include "hil_mocks/p3dx/p3dx_emulator.hpp"
@@ -34,16 +35,7 @@ void wait_readable(int fd, int timeout_ms) {
   ::poll(&p, 1, timeout_ms);
 }
 
-Bytes frame(arcos::Cmd c) {
-  arcos::Frame f;
-  arcos::encode(c, f);
-  return Bytes(f.view().begin(), f.view().end());
-}
-Bytes frame_int(arcos::Cmd c, int v) {
-  arcos::Frame f;
-  arcos::encode_int(c, v, f);
-  return Bytes(f.view().begin(), f.view().end());
-}
+using splam::hil::test::arcos_bytes;
 
 struct Outcome {
   bool connected = false;
@@ -78,19 +70,19 @@ Outcome crash_then_reconnect(TimeNs delay_ms, bool cut_mid_frame, bool revive_la
       tick();
     };
     put({0x57, 0x4D, 0x53, 0x32, 0x0D});
-    put(frame(arcos::Cmd::kSync0));
-    put(frame(arcos::Cmd::kSync1));
-    put(frame(arcos::Cmd::kSync2));
-    put(frame_int(arcos::Cmd::kOpen, 1));
-    put(frame_int(arcos::Cmd::kEnable, 1));
-    put(frame_int(arcos::Cmd::kVel, 300));
+    put(arcos_bytes(arcos::Cmd::kSync0));
+    put(arcos_bytes(arcos::Cmd::kSync1));
+    put(arcos_bytes(arcos::Cmd::kSync2));
+    put(arcos_bytes(arcos::Cmd::kOpen, 1));
+    put(arcos_bytes(arcos::Cmd::kEnable, 1));
+    put(arcos_bytes(arcos::Cmd::kVel, 300));
     for (int i = 0; i < 150; ++i) {  // 1.5 s of driving, kept alive
-      if (i % 25 == 0) put(frame(arcos::Cmd::kPulse));
+      if (i % 25 == 0) put(arcos_bytes(arcos::Cmd::kPulse));
       else tick();
     }
     REQUIRE(emu.telemetry().v_mmps == Approx(300.0));
     if (cut_mid_frame) {
-      Bytes vel = frame_int(arcos::Cmd::kVel, 300);
+      Bytes vel = arcos_bytes(arcos::Cmd::kVel, 300);
       vel.resize(5);  // FA FB 06 0B 3B, and then the process died
       put(vel);
     }
