@@ -298,20 +298,28 @@ TEST_CASE("steps are swept in time: a moving robot sees motion skew", "[hil]") {
   CHECK(s.values[384 - 44] != 0u);
 }
 
-TEST_CASE("no return gives 0 and grazing beams give error codes 6 or 7", "[hil]") {
-  // One long wall 0.3 m to the left, nothing else: beams ahead see nothing, low angles graze it.
+namespace {
+/// One scan (steps 44-725, one-character-pair ranges) from the origin facing +x in a 100 m box
+/// holding one wall segment from `from` to `to` (JSON pairs).
+std::vector<std::uint32_t> scan_with_segment(const std::string& from, const std::string& to) {
   const hil::World w = hil::World::load_string(
-      R"({"format": "splam-world/1", "name": "wall", "start": {"x": 0, "y": 0, "theta": 0},
+      R"({"format": "splam-world/1", "name": "segment", "start": {"x": 0, "y": 0, "theta": 0},
           "walls": [{"type": "polyline", "points": [[-50,-50],[50,-50],[50,50],[-50,50]], "closed": true},
-                    {"type": "segment", "from": [-1, 0.3], "to": [40, 0.3]}]})",
-      "wall");
+                    {"type": "segment", "from": )" + from + R"(, "to": )" + to + "}]}",
+      "segment");
   UrgEmulatorConfig c = quiet_config();
   c.boot_in_scip11 = false;
   UrgEmulator e(c, &w, nullptr, 0);
   ask(e, "MD0044072501001", 0);
   e.step(500 * kMs);
   REQUIRE(e.truth().size() == 1u);
-  const auto& v = e.truth().front().values;
+  return e.truth().front().values;
+}
+}  // namespace
+
+TEST_CASE("no return gives 0 and grazing beams give error codes 6 or 7", "[hil]") {
+  // One long wall 0.3 m to the left, nothing else: beams ahead see nothing, low angles graze it.
+  const std::vector<std::uint32_t> v = scan_with_segment("[-1, 0.3]", "[40, 0.3]");
   CHECK(v[384 - 44] == 0u);  // straight ahead: the far wall is 50 m away
   int grazing = 0;
   for (int step = 385; step < 384 + 20; ++step) {
@@ -328,18 +336,7 @@ TEST_CASE("a wall's end seen nearly end on: its one beam is measured, not erased
   // wall's end face, which a real wall (10 cm or more thick) shows as several beams. Its
   // neighbours graze the wall (step 15) or pass its end (step 17), so the sensor's rule against
   // a valid step between two errors (code 7) would erase the only return of that wall.
-  const hil::World w = hil::World::load_string(
-      R"({"format": "splam-world/1", "name": "end-on", "start": {"x": 0, "y": 0, "theta": 0},
-          "walls": [{"type": "polyline", "points": [[-50,-50],[50,-50],[50,50],[-50,50]], "closed": true},
-                    {"type": "segment", "from": [0.80, 0.08], "to": [40, 0.08]}]})",
-      "end-on");
-  UrgEmulatorConfig c = quiet_config();
-  c.boot_in_scip11 = false;
-  UrgEmulator e(c, &w, nullptr, 0);
-  ask(e, "MD0044072501001", 0);
-  e.step(500 * kMs);
-  REQUIRE(e.truth().size() == 1u);
-  const auto& v = e.truth().front().values;
+  const std::vector<std::uint32_t> v = scan_with_segment("[0.80, 0.08]", "[40, 0.08]");
   const auto at = [&](int step) { return v[static_cast<std::size_t>(step - 44)]; };
   CHECK(at(384 + 15) == 6u);                    // grazing the wall 6.6 cm from its end
   CHECK(at(384 + 17) == 0u);                    // past the end: nothing within range
