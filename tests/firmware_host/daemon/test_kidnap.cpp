@@ -17,43 +17,15 @@
 #include <string>
 #include <vector>
 
+#include "splamd_process.hpp"
 #include "tests/support/shared_data.hpp"
 
 namespace fs = std::filesystem;
+using splam::test::fresh_dir;
+using splam::test::run;
+using splam::test::slurp;
 
 namespace {
-
-fs::path fresh_dir(const std::string& name) {
-  const fs::path d = fs::temp_directory_path() / ("splamd-kidnap-" + name + "-" + std::to_string(::getpid()));
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
-
-int run_splamd(const std::vector<std::string>& args, const fs::path& log) {
-  const pid_t pid = ::fork();
-  if (pid == 0) {
-    const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    ::dup2(fd, 1);
-    ::dup2(fd, 2);
-    const std::string exe = (splam::test::binary_dir() / "bin" / "splamd").string();
-    std::vector<char*> argv{const_cast<char*>(exe.c_str())};
-    for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-    argv.push_back(nullptr);
-    ::execv(exe.c_str(), argv.data());
-    ::_exit(127);
-  }
-  int st = 0;
-  ::waitpid(pid, &st, 0);
-  return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
-}
-
-std::string slurp(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
 
 /// config/sim.toml with [relocalization] enabled (it is off by default).
 std::string reloc_config(const fs::path& dir) {
@@ -65,8 +37,8 @@ std::string reloc_config(const fs::path& dir) {
 }  // namespace
 
 TEST_CASE("splamd --sim --kidnap-at: detected within 1 s, relocalized within 10 s, no contact") {
-  const fs::path d = fresh_dir("corridors");
-  REQUIRE(run_splamd({"--sim", "--config", reloc_config(d), "--world", "corridors", "--seed", "1", "--quiet",
+  const fs::path d = fresh_dir("kidnap-corridors");
+  REQUIRE(run({"--sim", "--config", reloc_config(d), "--world", "corridors", "--seed", "1", "--quiet",
                       "--duration", "60", "--kidnap-at", "40", "--out", (d / "out").string()},
                      d / "log") == 0);
   const nlohmann::json s = nlohmann::json::parse(slurp(d / "out" / "summary.json"));
@@ -106,8 +78,8 @@ TEST_CASE("splamd --sim --kidnap-at: detected within 1 s, relocalized within 10 
 }
 
 TEST_CASE("splamd --sim: a normal run segment is never taken for a kidnap") {
-  const fs::path d = fresh_dir("normal");
-  REQUIRE(run_splamd({"--sim", "--config", reloc_config(d), "--world", "corridors", "--seed", "1", "--quiet",
+  const fs::path d = fresh_dir("kidnap-normal");
+  REQUIRE(run({"--sim", "--config", reloc_config(d), "--world", "corridors", "--seed", "1", "--quiet",
                       "--duration", "300", "--out", (d / "out").string()},
                      d / "log") == 0);
   const nlohmann::json s = nlohmann::json::parse(slurp(d / "out" / "summary.json"));
