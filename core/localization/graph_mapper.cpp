@@ -24,7 +24,7 @@ Eigen::Matrix3d edge_frame(double th_rad) {
 }  // namespace
 
 GraphMapper::GraphMapper(const GraphMapperParams& params)
-    : params_(params), graph_(params.node_capacity, params.edge_capacity) {
+    : params_(params), graph_(params.node_capacity, params.edge_capacity), work_(params.node_capacity, params.edge_capacity) {
   submaps_.reserve(static_cast<std::size_t>(std::max(params_.submap_capacity, 1)));
   trajectory_.reserve(static_cast<std::size_t>(std::max(params_.trajectory_capacity, 0)));
   before_.reserve(static_cast<std::size_t>(std::max(params_.node_capacity, 1)));
@@ -46,6 +46,8 @@ void GraphMapper::reset() {
   node_after_.clear();
   trajectory_.clear();
   loop_edges_ = optimizations_ = refused_ = 0;
+  in_flight_ = pending_ = false;
+  work_last_ = -1;
 }
 
 Pose2 GraphMapper::corrected_pose(std::size_t i) const {
@@ -83,7 +85,23 @@ Eigen::Matrix3d GraphMapper::motion_information(const Pose2& d) const {
 }
 
 GraphStep GraphMapper::after_scan(Localizer& loc, const LocalizationResult& r) {
+  GraphStep step = record(loc, r);
+  if (!wants_optimization()) return step;
+  begin_optimization();
+  solve();
+  const GraphStep applied = apply_optimization(loc);
+  step.optimized = applied.optimized;
+  step.correction_m = applied.correction_m;
+  step.correction_rad = applied.correction_rad;
+  step.moved_features = applied.moved_features;
+  step.chi2_before = applied.chi2_before;
+  step.chi2_after = applied.chi2_after;
+  return step;
+}
+
+GraphStep GraphMapper::record(Localizer& loc, const LocalizationResult& r) {
   GraphStep step;
+  last_scan_ = loc.scans();
   const Pose2 T = r.T_map_base;
   const auto keep = [&](int node) {
     if (trajectory_.size() < trajectory_.capacity()) trajectory_.push_back({node, loc.scans(), T});
@@ -206,54 +224,115 @@ GraphStep GraphMapper::after_scan(Localizer& loc, const LocalizationResult& r) {
         loop_disagrees = true;
     }
   }
-  if (loop_disagrees) optimize(loc, k, step);
+  if (loop_disagrees) pending_ = true;
   return step;
 }
 
-void GraphMapper::optimize(Localizer& loc, int node, GraphStep& step) {
-  before_.clear();
-  for (int i = 0; i < graph_.node_count(); ++i) before_.push_back(graph_.pose(i));
-  const PoseGraphStats st = graph_.optimize(params_.iterations);
-  if (!st.solved) return;
+bool GraphMapper::begin_optimization() {
+  if (in_flight_ || graph_.node_count() == 0) return false;
+  work_ = graph_;
+  work_last_ = graph_.node_count() - 1;
+  work_scan_ = last_scan_;
+  work_stats_ = {};
+  in_flight_ = true;
+  pending_ = false;
+  return true;
+}
+
+void GraphMapper::solve() {
+  if (work_last_ >= 0) work_stats_ = work_.optimize(params_.iterations);
+}
+
+GraphStep GraphMapper::apply_optimization(Localizer& loc) {
+  GraphStep step;
+  if (!in_flight_) return step;
+  in_flight_ = false;
+  const PoseGraphStats st = work_stats_;
+  if (!st.solved) return step;
   ++optimizations_;
   step.optimized = true;
   step.chi2_before = st.chi2_before;
   step.chi2_after = st.chi2_after;
+  const int node = graph_.node_count() - 1;  // the newest node: the pose's
+  before_.clear();
+  for (int i = 0; i < graph_.node_count(); ++i) before_.push_back(graph_.pose(i));
+  // The solved nodes take their place; those made while it was solved move with the newest of
+  // them (their chain to it is the estimate's own, as the pose's is).
+  const std::size_t wl = static_cast<std::size_t>(work_last_);
+  const Pose2 C_new = work_.pose(work_last_) * before_[wl].inverse();
+  for (int i = 0; i < graph_.node_count(); ++i)
+    graph_.set_pose(i, i <= work_last_ ? work_.pose(i) : C_new * before_[static_cast<std::size_t>(i)]);
   correction_.clear();
   for (int i = 0; i < graph_.node_count(); ++i)
     correction_.push_back(graph_.pose(i) * before_[static_cast<std::size_t>(i)].inverse());
   // Every part of a feature moves with the node nearest to it among those that made or saw the
   // feature (its first to its last scan): the node its part was placed from.
   FeatureMap& map = loc.mutable_map();
-  for (int slot = 0; slot < map.slot_count(); ++slot) {
-    const MapFeature& f = map.feature(slot);
-    if (!f.alive) continue;
-    const int lo = node_of_scan(f.first_scan), hi = node_of_scan(f.last_scan);
-    bool moves = false;
-    for (int n = lo; n <= hi && !moves; ++n) {
-      const Pose2& D = correction_[static_cast<std::size_t>(n)];
-      moves = std::hypot(D.x_m, D.y_m) > 1e-5 || std::abs(D.th_rad) > 1e-6;
-    }
-    if (!moves) continue;
-    map.deform(slot, [&](const Vec2& p) -> Pose2 {
-      int best = lo;
-      double best_d2 = std::numeric_limits<double>::infinity();
-      for (int n = lo; n <= hi; ++n) {
-        const double d2 = (before_[static_cast<std::size_t>(n)].translation() - p).squaredNorm();
-        if (d2 < best_d2) {
-          best_d2 = d2;
-          best = n;
-        }
+  const auto deform_map = [&](int from_node, bool count) {
+    for (int slot = 0; slot < map.slot_count(); ++slot) {
+      const MapFeature& f = map.feature(slot);
+      if (!f.alive) continue;
+      const int lo = node_of_scan(f.first_scan), hi = node_of_scan(f.last_scan);
+      if (hi < from_node) continue;
+      bool moves = false;
+      for (int n = std::max(lo, from_node); n <= hi && !moves; ++n) {
+        const Pose2& D = correction_[static_cast<std::size_t>(n)];
+        moves = std::hypot(D.x_m, D.y_m) > 1e-5 || std::abs(D.th_rad) > 1e-6;
       }
-      return correction_[static_cast<std::size_t>(best)];
-    });
-    ++step.moved_features;
-  }
+      if (!moves) continue;
+      map.deform(slot, [&](const Vec2& p) -> Pose2 {
+        int best = lo;
+        double best_d2 = std::numeric_limits<double>::infinity();
+        for (int n = lo; n <= hi; ++n) {
+          const double d2 = (before_[static_cast<std::size_t>(n)].translation() - p).squaredNorm();
+          if (d2 < best_d2) {
+            best_d2 = d2;
+            best = n;
+          }
+        }
+        return best >= from_node ? correction_[static_cast<std::size_t>(best)] : Pose2{};
+      });
+      if (count) ++step.moved_features;
+    }
+  };
+  deform_map(0, true);
   const Pose2 D = between(before_[static_cast<std::size_t>(node)], graph_.pose(node));
   step.correction_m = std::hypot(D.x_m, D.y_m);
   step.correction_rad = std::abs(D.th_rad);
-  loc.set_pose(graph_.pose(node) * between(before_[static_cast<std::size_t>(node)], loc.pose()));
-  node_after_[static_cast<std::size_t>(node)] = loc.pose();  // the frame of the scans to come
+  const std::size_t un = static_cast<std::size_t>(node);
+  const Pose2 pose_before = loc.pose();
+  loc.set_pose(graph_.pose(node) * between(before_[un], pose_before));
+  const bool deferred = loc.scans() != work_scan_;
+  Pose2 D_pose;  // the pose's own correction (deferred applies)
+  if (deferred) {
+    Pose2 T_s;
+    Eigen::Matrix3d info;
+    int degenerate = 3;
+    if (loc.match_submap(0, ~std::uint64_t{0}, loc.pose(), T_s, info, degenerate) > 0) loc.set_pose(T_s);
+    D_pose = loc.pose() * pose_before.inverse();
+    // The nodes made since it began, and what they placed, go with the pose: if the localizer
+    // had moved itself part of the way meanwhile, the newest solved node's correction is too much.
+    const Pose2 E = D_pose * C_new.inverse();
+    if (node > work_last_ && (std::hypot(E.x_m, E.y_m) > 1e-4 || std::abs(E.th_rad) > 1e-5)) {
+      for (int i = work_last_ + 1; i < graph_.node_count(); ++i) {
+        graph_.set_pose(i, E * graph_.pose(i));
+        correction_[static_cast<std::size_t>(i)] = E;  // on top of the first pass's
+      }
+      deform_map(work_last_ + 1, false);
+      for (int i = work_last_ + 1; i < graph_.node_count(); ++i)
+        correction_[static_cast<std::size_t>(i)] = graph_.pose(i) * before_[static_cast<std::size_t>(i)].inverse();
+    }
+  }
+  // The newest node's scans so far were estimated in the frame before the correction, those to
+  // come in the one after: its reference frame and its scans' estimates move to the latter.
+  if (node_scan_[un] == loc.scans()) {
+    node_after_[un] = loc.pose();  // made at this scan (after_scan)
+  } else {
+    node_after_[un] = graph_.pose(node) * between(before_[un], node_after_[un]);
+    for (auto it = trajectory_.rbegin(); it != trajectory_.rend() && it->node == node; ++it)
+      it->T_online = deferred ? D_pose * it->T_online : graph_.pose(node) * between(before_[un], it->T_online);
+  }
+  return step;
 }
 
 }  // namespace splam::core

@@ -19,6 +19,14 @@
 // a global matcher for larger ones (and kidnapping) is for later. Nodes, edges, submaps and
 // the trajectory are stored in fixed capacity; the optimization allocates (sparse Cholesky) and
 // runs only on a loop's event.
+//
+// Two ways to run it. after_scan() does everything at the scan that closed the loop (the offline
+// tools). The daemon keeps the solve off the scan path with the step API: record() at every
+// scan; when wants_optimization(), begin_optimization() copies the graph to be solved; solve()
+// works on that copy only, on any thread, while record() goes on; apply_optimization() at a
+// later scan of the caller's choosing moves the map, the pose and the nodes made meanwhile (with
+// the newest solved node, as the pose). One optimization is in flight at a time; a loop closed
+// meanwhile is optimized after it.
 #include <Eigen/Core>
 #include <Eigen/LU>
 #include <cstdint>
@@ -63,6 +71,11 @@ struct GraphMapperParams {
   double max_match_correction_m = 0.2;
   double max_match_correction_rad = 0.05;
   int iterations = 10;              // Gauss-Newton iterations per optimization
+  // The daemon (step API): an optimization begun at scan k is applied at scan k + this under
+  // --sim and --replay (on the robot: the first scan after its solve finished). 1 is the robot's
+  // case while a solve takes less than a scan period: 23 ms with 1 000 nodes, 193 ms with 4 000
+  // (bench-graph). Corridors seed 1: 0.039 m ATE with 1, 0.047 m with 2, 0.056 m with 3.
+  int apply_after_scans = 1;
   int node_capacity = 20000;
   int edge_capacity = 100000;
   int submap_capacity = 4000;
@@ -73,7 +86,7 @@ struct GraphStep {
   int node = -1;         // node made at this scan, or -1
   int edges = 0;         // submap edges added
   int loop_edges = 0;    // ... of which close a loop
-  bool optimized = false;
+  bool optimized = false;  // after_scan, apply_optimization: the map and pose were moved
   double correction_m = 0.0, correction_rad = 0.0;  // of the current pose by the optimization
   int moved_features = 0;
   double chi2_before = 0.0, chi2_after = 0.0;
@@ -90,6 +103,23 @@ class GraphMapper {
   /// the optimization (features moved in loc's map, loc's pose corrected). Does nothing when
   /// disabled but keep the trajectory.
   GraphStep after_scan(Localizer& loc, const LocalizationResult& r);
+
+  // The step API (see the top). record() is after_scan() without the optimization.
+  GraphStep record(Localizer& loc, const LocalizationResult& r);
+  /// A loop was closed and no optimization is in flight.
+  bool wants_optimization() const { return pending_ && !in_flight_; }
+  bool in_flight() const { return in_flight_; }
+  /// Copies the graph to be solved (the nodes up to the newest); false when one is in flight.
+  bool begin_optimization();
+  /// Solves the copy. Touches nothing record(), corrected_pose() or the Localizer use, so it may
+  /// run on another thread between begin_optimization() and apply_optimization().
+  void solve();
+  /// After solve(): the correction into the map, loc's pose, the nodes and the trajectory.
+  /// Applied at a later scan than it began, the pose is matched again against the corrected map
+  /// from its corrected place: meanwhile the localizer may have reached, by itself, the loop's
+  /// old walls (which the correction barely moves), and moving it with the newest node's
+  /// correction would then count the loop's error twice.
+  GraphStep apply_optimization(Localizer& loc);
 
   /// Scans given to after_scan (those beyond trajectory_capacity are not kept).
   std::size_t scan_count() const { return trajectory_.size(); }
@@ -116,17 +146,21 @@ class GraphMapper {
   };
   int submap_of(std::uint64_t first_scan) const;
   Eigen::Matrix3d motion_information(const Pose2& d) const;
-  void optimize(Localizer& loc, int node, GraphStep& step);
 
   GraphMapperParams params_;
   PoseGraph graph_;
+  PoseGraph work_;            // the copy being solved (step API)
+  int work_last_ = -1;        // its newest node
+  std::uint64_t work_scan_ = 0, last_scan_ = 0;  // the Localizer's scan count at begin, at record
+  PoseGraphStats work_stats_;
+  bool in_flight_ = false, pending_ = false;
   std::vector<Submap> submaps_;
   std::vector<ScanPose> trajectory_;
   /// The node a scan's pose hangs from (the last made at or before it).
   int node_of_scan(std::uint64_t scan) const;
   std::vector<std::uint64_t> node_scan_;  // the Localizer's scan count when each node was made
   // Each node's online pose as made (the frame of the scans before it) and after the correction
-  // its own loop closure made (the frame of the scans after it).
+  // the correction applied while it was the newest (the frame of the scans after it).
   std::vector<Pose2> node_before_, node_after_;
   std::vector<Pose2> before_;  // node poses before an optimization
   std::vector<Pose2> correction_;  // and each node's correction by it (new * inverse(old))
