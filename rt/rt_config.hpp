@@ -13,6 +13,7 @@ struct RtConfig {
   ThreadRtParams control{80, -1};       // motion control cycle
   ThreadRtParams localization{60, -1};  // per-scan feature extraction and localization
   ThreadRtParams planner{0, -1};        // SRT planning (not real-time)
+  ThreadRtParams graph{0, -1};          // the pose graph's solves (not real-time)
   ThreadRtParams logger{0, -1};         // drains the log ring into spdlog
   ThreadRtParams supervisor{0, -1};     // health, deadlines, watchdog, status
   ThreadRtParams io{0, -1};             // outputs, recorder, control socket (file I/O: not real-time)

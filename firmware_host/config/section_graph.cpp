@@ -28,6 +28,7 @@ void read_section(TableReader& t, core::GraphMapperParams& p) {
   t.get("max_match_correction_m", p.max_match_correction_m, 0.0, 100.0);
   t.get("max_match_correction_rad", p.max_match_correction_rad, 0.0, 3.15);
   t.get("iterations", p.iterations, 1, 100);
+  t.get("apply_after_scans", p.apply_after_scans, 1, 1000);
   t.get("node_capacity", p.node_capacity, 2, 10'000'000);
   t.get("edge_capacity", p.edge_capacity, 1, 100'000'000);
   t.get("submap_capacity", p.submap_capacity, 1, 10'000'000);

@@ -21,6 +21,7 @@ void read_section(TableReader& t, rt::RtConfig& out) {
   read_thread(threads, "localization", out.localization);
   read_thread(threads, "logger", out.logger);
   read_thread(threads, "planner", out.planner);
+  read_thread(threads, "graph", out.graph);
   read_thread(threads, "scip", out.scip);
   read_thread(threads, "io", out.io);
   read_thread(threads, "supervisor", out.supervisor);

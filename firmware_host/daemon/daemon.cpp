@@ -161,6 +161,7 @@ class Daemon {
   void planner_thread();
   void supervisor_thread();
   void io_thread();
+  void graph_thread();
 
   // Helpers.
   Pose2 odom_at(TimeNs t_ns) const;
@@ -234,6 +235,13 @@ class Daemon {
   double plan_t_s_ = 0.0;
   Pose2 plan_odom_;  // the odometry at the planned scan (the confirmer's increments)
 
+  // Planner <-> graph: an optimization begun on the planner (graph_->begin_optimization) is
+  // solved on the graph thread while scans go on, and applied by the planner at a fixed scan.
+  std::atomic<std::uint64_t> graph_go_{0}, graph_solved_{0};
+  std::uint64_t graph_begun_scan_ = 0, graph_apply_at_ = 0;
+  void note(const char* fmt, ...) __attribute__((format(printf, 2, 3)));  // a recording's note
+  rt::SpscRing<ByteChunk, 64> note_rec_ring_;  // planner -> io: notes for the recording
+
   // Lost and found (issue 18): the loss detector on the localization thread, the global matcher
   // and its confirmation on the planner's (both under the plan_go_ / plan_done_ hand-over).
   std::unique_ptr<core::LossDetector> loss_;
@@ -284,19 +292,31 @@ void Daemon::event(const char* fmt, ...) {
   (void)event_ring_.try_push(m);
 }
 
+void Daemon::note(const char* fmt, ...) {
+  ByteChunk c;
+  c.t_ns = domain_->now_ns();
+  c.stream = record::kNote;
+  va_list ap;
+  va_start(ap, fmt);
+  const int n = std::vsnprintf(reinterpret_cast<char*>(c.data.data()), c.data.size(), fmt, ap);
+  va_end(ap);
+  c.len = static_cast<std::uint16_t>(std::clamp(n, 0, static_cast<int>(c.data.size()) - 1));
+  (void)note_rec_ring_.try_push(c);
+}
+
 void Daemon::begin_shutdown(const char* why) {
   if (shutdown_.exchange(true)) return;
   shutdown_reason_ = why;
   event("shutting down: %s", why);
-  for (int e = 0; e <= kEvOdom; ++e) domain_->post(e);
+  for (int e = 0; e < kEvCount; ++e) domain_->post(e);
 }
 
 void Daemon::start_thread(std::thread& t, int slot, void (Daemon::*body)()) {
   t = std::thread([this, body, slot] {
     // Its [rt.threads.*] entry; without the privileges the thread runs normally (one warning).
-    static constexpr const char* kNames[] = {"devices", "arcos", "scip", "localization", "control", "planner", "supervisor", "io"};
+    static constexpr const char* kNames[] = {"devices", "arcos", "scip", "localization", "control", "planner", "supervisor", "io", "graph"};
     const rt::RtConfig& r = cfg_.rt;
-    const rt::ThreadRtParams* p[] = {nullptr, &r.arcos, &r.scip, &r.localization, &r.control, &r.planner, &r.supervisor, &r.io};
+    const rt::ThreadRtParams* p[] = {nullptr, &r.arcos, &r.scip, &r.localization, &r.control, &r.planner, &r.supervisor, &r.io, &r.graph};
     if (opt_.mode == Mode::kLive && p[slot] != nullptr) {
       rt_setup_.apply_to_self(*p[slot], kNames[slot]);
       if (p[slot]->priority > 0) rt::prefault_stack(static_cast<std::size_t>(r.prefault_stack_kib) * 1024);
@@ -769,7 +789,7 @@ void Daemon::control_thread() {
 
 void Daemon::planner_thread() {
   domain_->enter(kSlotPlanner, "planner");
-  std::uint64_t seen = 0, optimizations_seen = 0;
+  std::uint64_t seen = 0, seen_graph = 0;
   std::uint32_t ctl_goal_id = 0x80000000u;
   bool ctl_goal = false;
   core::MotionGoal ctl_goal_value;
@@ -819,9 +839,36 @@ void Daemon::planner_thread() {
     }
     if (have_scan) {
       // Between two scans: the localization thread waits until plan_done_ catches up.
-      const core::GraphStep gs = graph_->after_scan(*loc_, plan_in_);
-      if (graph_->optimizations() != optimizations_seen) {
-        optimizations_seen = graph_->optimizations();
+      (void)graph_->record(*loc_, plan_in_);
+      core::GraphStep gs;
+      if (graph_->in_flight()) {
+        // Applied at a fixed scan (so that --sim and --replay repeat bit for bit); on the robot
+        // at the first scan after its solve finished, noted in the recording for the replay.
+        const bool live = opt_.mode == Mode::kLive;
+        const bool due = live ? graph_solved_.load(std::memory_order_acquire) == graph_go_.load(std::memory_order_relaxed)
+                              : plan_scan_index_ >= graph_apply_at_;
+        while (due && graph_solved_.load(std::memory_order_acquire) != graph_go_.load(std::memory_order_relaxed) &&
+               !shutting_down())
+          (void)domain_->wait(rt::WaitSpec{domain_->now_ns() + rt::kNsPerS, -1, -1, kEvGraphDone}, &seen_graph);
+        if (due && graph_solved_.load(std::memory_order_acquire) == graph_go_.load(std::memory_order_relaxed)) {
+          gs = graph_->apply_optimization(*loc_);
+          note("graph begun=%llu applied=%llu", static_cast<unsigned long long>(graph_begun_scan_),
+               static_cast<unsigned long long>(plan_scan_index_));
+        }
+      }
+      if (graph_->wants_optimization() && graph_->begin_optimization()) {
+        graph_begun_scan_ = plan_scan_index_;
+        const std::uint64_t fixed = plan_scan_index_ + static_cast<std::uint64_t>(cfg_.graph.apply_after_scans);
+        graph_apply_at_ = fixed;
+        if (feeder_) {
+          const std::uint64_t noted = feeder_->graph_applied_at(plan_scan_index_);
+          if (noted != ReplayFeeder::kNotNoted) graph_apply_at_ = noted;
+        }
+        graph_go_.fetch_add(1, std::memory_order_release);
+        domain_->post(kEvGraphGo);
+      }
+      if (gs.optimized) {
+        if (lost_seen_) matcher_->sync(loc_->map());  // the map moved under the matcher's index
         srt_->relocate([&](std::uint64_t i) { return graph_->corrected_pose(static_cast<std::size_t>(i)); });
         // Most optimizations move the map by millimetres; only the ones that matter are events.
         if (gs.correction_m >= 0.02 || gs.correction_rad >= 0.01)
@@ -882,9 +929,29 @@ void Daemon::planner_thread() {
       domain_->post(kEvPlanDone);
     }
   }
+  if (graph_->in_flight())
+    note("graph begun=%llu applied=never", static_cast<unsigned long long>(graph_begun_scan_));
   // Hand the localizer back for good (the localization thread may be waiting for it).
   plan_done_.store(plan_go_.load(std::memory_order_acquire), std::memory_order_release);
   domain_->post(kEvPlanDone);
+  domain_->leave();
+}
+
+// --- graph ---------------------------------------------------------------------------------------
+
+void Daemon::graph_thread() {
+  domain_->enter(kSlotGraph, "graph");
+  std::uint64_t seen = 0;
+  while (!shutting_down()) {
+    if (graph_go_.load(std::memory_order_acquire) == graph_solved_.load(std::memory_order_relaxed)) {
+      if (domain_->wait(rt::WaitSpec{rt::kForever, -1, -1, kEvGraphGo}, &seen) == rt::WakeReason::kStopping) break;
+      continue;
+    }
+    const std::uint64_t go = graph_go_.load(std::memory_order_acquire);
+    graph_->solve();  // the copy begin_optimization() made: nothing the planner touches meanwhile
+    graph_solved_.store(go, std::memory_order_release);
+    domain_->post(kEvGraphDone);
+  }
   domain_->leave();
 }
 
@@ -1050,9 +1117,9 @@ void Daemon::drain_io() {
     if (opt_.mode == Mode::kLive || opt_.quiet || !::isatty(STDERR_FILENO))
       std::fprintf(stderr, "splamd: %.3f %s\n", t_s, em.text.data());
   }
-  ByteChunk c;
-  for (auto* ring : {&arcos_rec_ring_, &scip_rec_ring_}) {
-    while (ring->try_pop(c)) {
+  const auto drain = [&](auto& ring) {
+    ByteChunk c;
+    while (ring.try_pop(c)) {
       if (!recording_) continue;
       std::string err;
       if (!recorder_.append(static_cast<record::Stream>(c.stream), c.t_ns - t0_ns_, {c.data.data(), c.len}, &err)) {
@@ -1062,7 +1129,10 @@ void Daemon::drain_io() {
         events_.event(static_cast<double>(c.t_ns - t0_ns_) * 1e-9, "recording stopped: " + err);
       }
     }
-  }
+  };
+  drain(arcos_rec_ring_);
+  drain(scip_rec_ring_);
+  drain(note_rec_ring_);
 }
 
 std::string Daemon::status_text() const {
@@ -1239,6 +1309,7 @@ void Daemon::write_outputs(bool final_pass) {
   if (sim) kidnap_summary(sm.extra, final_pass);
   else io::set_no_kidnaps(sm.extra);
   sm.extra["loop_closures"] = final_pass ? graph_->loop_edges() : 0;
+  sm.extra["graph_optimizations"] = final_pass ? graph_->optimizations() : 0;  // applied
   sm.extra["false_loop_closures"] = 0;
   sm.extra["stale_commands"] = stale_commands_.load();
   sm.extra["deadline_misses"] = {{"control", control_deadline_misses_.load()},
@@ -1458,10 +1529,10 @@ int Daemon::run() {
   // Real-time set-up on the robot only (a simulated run is judged by its results, not its timing).
   if (opt_.mode == Mode::kLive && cfg_.rt.lock_memory)
     rt_setup_.lock_memory(static_cast<std::size_t>(cfg_.rt.prefault_stack_kib) * 1024);
-  std::thread devices, arcos, scip, loc, control, planner, supervisor, io;
+  std::thread devices, arcos, scip, loc, control, planner, supervisor, io, graph;
   // Every thread is announced before any starts: simulated time moves only once all are in.
   if (devices_ || feeder_) domain_->expect(kSlotDevices);
-  for (int slot = kSlotArcos; slot <= kSlotIo; ++slot) domain_->expect(slot);
+  for (int slot = kSlotArcos; slot <= kSlotGraph; ++slot) domain_->expect(slot);
   if (devices_) {
     devices = std::thread([this] { devices_->run(kSlotDevices); });
   } else if (feeder_) {
@@ -1475,7 +1546,8 @@ int Daemon::run() {
   start_thread(planner, kSlotPlanner, &Daemon::planner_thread);
   start_thread(supervisor, kSlotSupervisor, &Daemon::supervisor_thread);
   start_thread(io, kSlotIo, &Daemon::io_thread);
-  for (std::thread* t : {&arcos, &scip, &loc, &control, &planner, &supervisor, &io}) t->join();
+  start_thread(graph, kSlotGraph, &Daemon::graph_thread);
+  for (std::thread* t : {&arcos, &scip, &loc, &control, &planner, &supervisor, &io, &graph}) t->join();
   const TimeNs end_ns = domain_->now_ns();
   if (devices_) {
     // Let the simulated robot come to rest on what the daemon sent it last.

@@ -23,6 +23,7 @@ enum Slot : int {
   kSlotPlanner,
   kSlotSupervisor,
   kSlotIo,
+  kSlotGraph,  // the pose graph's solves
 };
 
 /// Wake-ups between threads (TimeDomain events).
@@ -35,6 +36,9 @@ enum Event : int {
   kEvGoalResult,    // control -> planner
   kEvShutdown,      // supervisor -> everyone
   kEvOdom,          // arcos -> localization: a SIP in the odometry ring
+  kEvGraphGo,       // planner -> graph: an optimization to solve
+  kEvGraphDone,     // graph -> planner: solved
+  kEvCount,
 };
 
 /// One odometry reading (a SIP), stamped when its first byte left the robot.

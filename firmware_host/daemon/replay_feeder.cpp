@@ -1,6 +1,7 @@
 #include "firmware_host/daemon/replay_feeder.hpp"
 
 #include <algorithm>
+#include <cstdio>
 #include <filesystem>
 #include <nlohmann/json.hpp>
 
@@ -37,7 +38,16 @@ bool ReplayFeeder::load(const std::string& file, std::string* error) {
                     : r.stream == record::kScipRx || r.stream == record::kScipTx ? 1 : -1;
     if (r.stream == record::kNote) {
       const std::string note(r.bytes.begin(), r.bytes.end());
-      if (note.rfind("scans=", 0) == 0) recorded_scans_ = std::stoull(note.substr(6));
+      unsigned long long begun = 0, applied = 0;
+      char never[6] = {};
+      if (note.rfind("scans=", 0) == 0) {
+        recorded_scans_ = std::stoull(note.substr(6));
+      } else if (std::sscanf(note.c_str(), "graph begun=%llu applied=%llu", &begun, &applied) == 2) {
+        graph_applies_.emplace_back(begun, applied);
+      } else if (std::sscanf(note.c_str(), "graph begun=%llu applied=%5s", &begun, never) == 2 &&
+                 std::string(never) == "never") {
+        graph_applies_.emplace_back(begun, kNever);
+      }
     }
     if (dev < 0) continue;
     if (r.stream == record::kArcosTx || r.stream == record::kScipTx)
@@ -93,6 +103,12 @@ void ReplayFeeder::run(int slot) {
     if (done) finished_.store(true);
   }
   domain_.leave();
+}
+
+std::uint64_t ReplayFeeder::graph_applied_at(std::uint64_t begun) const {
+  for (const auto& [b, a] : graph_applies_)
+    if (b == begun) return a;
+  return kNotNoted;
 }
 
 }  // namespace splam::host::daemon

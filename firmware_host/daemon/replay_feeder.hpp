@@ -4,6 +4,8 @@
 // time it was read, so the unchanged drivers and pipeline see the run again. What the daemon
 // writes is read and dropped (the recording's own copy of it is not needed to replay).
 #include <atomic>
+#include <cstdint>
+#include <utility>
 #include <string>
 #include <vector>
 
@@ -29,6 +31,11 @@ class ReplayFeeder {
   std::size_t records() const { return records_.size(); }
   /// Scans the recorded run localized (its end note), 0 when not known (a recording cut short).
   std::uint64_t recorded_scans() const { return recorded_scans_; }
+  /// The scan at which the recorded run applied the pose-graph optimization it began at scan
+  /// `begun` (its "graph begun=K applied=M" notes); kNever when it never did (the run ended
+  /// first); kNotNoted when the recording does not say (the replay then uses the --sim rule).
+  static constexpr std::uint64_t kNever = ~std::uint64_t{0}, kNotNoted = kNever - 1;
+  std::uint64_t graph_applied_at(std::uint64_t begun) const;
 
   bool open(std::string* error);
   std::string arcos_link() const { return link_dir_ + "/p3dx"; }
@@ -47,6 +54,7 @@ class ReplayFeeder {
   std::vector<record::Record> records_;
   std::string warning_;
   std::uint64_t recorded_scans_ = 0;
+  std::vector<std::pair<std::uint64_t, std::uint64_t>> graph_applies_;  // begun, applied
   core::Pose2 start_pose_;
   drivers::PtyPair arcos_, scip_;
   // Per device, in the order its thread read and wrote: a read is fed again once its time has

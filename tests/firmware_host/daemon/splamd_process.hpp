@@ -1,12 +1,13 @@
 #pragma once
 // The built splamd run in a child process, for the tests of this folder: a fresh scratch folder,
-// spawn and wait, and a file's text.
+// spawn and wait, a file's text, a run's summary and its estimate.
 #include <fcntl.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <filesystem>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -60,6 +61,21 @@ inline std::string slurp(const std::filesystem::path& p) {
   std::stringstream ss;
   ss << in.rdbuf();
   return ss.str();
+}
+
+inline nlohmann::json summary(const std::filesystem::path& out) { return nlohmann::json::parse(slurp(out / "summary.json")); }
+
+/// trajectory.csv's estimate columns (t, est_x, est_y, est_th), as text.
+inline std::string estimate_columns(const std::filesystem::path& out) {
+  std::istringstream in(slurp(out / "trajectory.csv"));
+  std::string line, cols;
+  while (std::getline(in, line)) {
+    std::istringstream ls(line);
+    std::string f;
+    for (int i = 0; i < 4 && std::getline(ls, f, ','); ++i) cols += f + ",";
+    cols += "\n";
+  }
+  return cols;
 }
 
 }  // namespace splam::test

@@ -30,24 +30,8 @@ using splam::test::slurp;
 using splam::test::spawn;
 using splam::test::wait_exit;
 
-namespace {
-
-nlohmann::json summary(const fs::path& out) { return nlohmann::json::parse(slurp(out / "summary.json")); }
-
-/// trajectory.csv's estimate columns (t, est_x, est_y, est_th), as text.
-std::string estimate_columns(const fs::path& out) {
-  std::istringstream in(slurp(out / "trajectory.csv"));
-  std::string line, cols;
-  while (std::getline(in, line)) {
-    std::istringstream ls(line);
-    std::string f;
-    for (int i = 0; i < 4 && std::getline(ls, f, ','); ++i) cols += f + ",";
-    cols += "\n";
-  }
-  return cols;
-}
-
-}  // namespace
+using splam::test::estimate_columns;
+using splam::test::summary;
 
 TEST_CASE("splamd --sim: the run's outputs carry every key of the contract") {
   const fs::path d = fresh_dir("keys");
