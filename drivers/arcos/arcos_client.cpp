@@ -129,6 +129,7 @@ ArcosStatus ArcosClient::activate(TimeNs now_ns, std::string* error) {
   last_error_.clear();
   reconnecting_ = false;
   have_first_sip_ = false;
+  have_raw_ = false;
   session_offset_ = {};
   robot_ = {};
   next_port_try_ns_ = now_ns;
@@ -317,7 +318,7 @@ void ArcosClient::on_handshake_packet(const Packet& p, TimeNs now_ns) {
       if (reconnecting_) {
         ++stats_.reconnects;
         stats_.reconnected_at_ns = now_ns;
-        events_ |= kEventReconnected | kEventOdomGap;
+        events_ |= kEventReconnected;  // and kEventOdomGap if the counters started again
       } else {
         events_ |= kEventConnected;
       }
@@ -432,10 +433,23 @@ void ArcosClient::on_sip(const Sip& s, TimeNs now_ns) {
   if (!have_first_sip_) {
     // Start of a session: sign-extend the 15-bit counters (a robot at -1 mm reports 32767).
     have_first_sip_ = true;
-    x_counts_ = s.xpos_raw >= 0x4000 ? s.xpos_raw - 0x8000 : s.xpos_raw;
-    y_counts_ = s.ypos_raw >= 0x4000 ? s.ypos_raw - 0x8000 : s.ypos_raw;
-    th_counts_ = s.thpos_raw;
-    if (robot_.session > 1 || robot_.sip_count > 0) {
+    // A controller that kept counting across the lost link (a P3DX whose power stayed on) gives
+    // the travel during the gap too: count on. One that starts again at exactly 0,0,0 was reset
+    // (a power cycle; MobileSim at every disconnect): map it onto the last known pose, the gap's
+    // travel lost (and reported as an odometry gap).
+    const bool kept_counting = have_raw_ && (s.xpos_raw != 0 || s.ypos_raw != 0 || s.thpos_raw != 0);
+    if (kept_counting) {
+      x_counts_ += delta15(last_x_raw_, s.xpos_raw);
+      y_counts_ += delta15(last_y_raw_, s.ypos_raw);
+      th_counts_ += delta_th(last_th_raw_, s.thpos_raw);
+    } else {
+      x_counts_ = s.xpos_raw >= 0x4000 ? s.xpos_raw - 0x8000 : s.xpos_raw;
+      y_counts_ = s.ypos_raw >= 0x4000 ? s.ypos_raw - 0x8000 : s.ypos_raw;
+      th_counts_ = s.thpos_raw;
+    }
+    have_raw_ = true;
+    if (!kept_counting && (robot_.session > 1 || robot_.sip_count > 0)) {
+      events_ |= kEventOdomGap;
       // Continuity across sessions: the new counters' pose maps onto the last known pose.
       const core::Pose2 raw{x_counts_ * factors_.dist_conv_mm * 1e-3, y_counts_ * factors_.dist_conv_mm * 1e-3,
                             th_counts_ * factors_.angle_conv_rad};

@@ -67,7 +67,7 @@ enum ArcosEvent : std::uint32_t {
   kEventStall = 1u << 4,
   kEventCmdTimeout = 1u << 5,
   kEventEStop = 1u << 6,
-  kEventOdomGap = 1u << 7,          // a new session: motion during the outage is not in odometry
+  kEventOdomGap = 1u << 7,          // a new session whose counters started again: motion during the outage is lost
   kEventHandshakeRestart = 1u << 8,
   kEventUnknownSubclass = 1u << 9,
 };
@@ -189,6 +189,7 @@ class ArcosClient {
 
   // Odometry: counters unwrapped per session, mapped into a continuous frame by session_offset_.
   bool have_first_sip_ = false;
+  bool have_raw_ = false;  // a SIP's counters seen in an earlier session (continuity across them)
   std::uint16_t last_x_raw_ = 0, last_y_raw_ = 0;
   std::int16_t last_th_raw_ = 0;
   std::int64_t x_counts_ = 0, y_counts_ = 0, th_counts_ = 0;

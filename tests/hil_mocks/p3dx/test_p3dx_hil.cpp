@@ -323,6 +323,48 @@ TEST_CASE("p3dx hil: unplug and replug at the same path reconnects with continuo
   }, 10000));
 }
 
+TEST_CASE("p3dx hil: a cable pulled while driving: the robot's watchdog stops it, and the odometry counts the travel", "[hil][p3dx]") {
+  Rig rig({}, client_params());
+  REQUIRE(rig.connect());
+  REQUIRE(rig.run_until([&] {
+    rig.client.set_velocity(0.3, 0.0, rig.now);
+    return rig.client.robot().odom.x_m > 0.5;
+  }, 10000));
+  const core::Pose2 emu_before = rig.emu.telemetry().odom_pose_mm;
+  // Unplugged at speed: no more commands reach the robot; its own watchdog (2 s) stops it, and
+  // its controller, still powered, keeps counting.
+  rig.server.close();
+  // The robot runs on by itself meanwhile; what it sends goes nowhere.
+  std::vector<std::uint8_t> lost;
+  const auto unplugged_ms = [&](int ms) {
+    for (int i = 0; i < ms / 10; ++i) {
+      rig.tick();
+      rig.emu.step(rig.now);
+      rig.emu.take_output(lost);
+    }
+  };
+  unplugged_ms(500);
+  CHECK(rig.client.state() == arcos::ClientState::kLinkLost);
+  unplugged_ms(2500);
+  CHECK(rig.emu.telemetry().watchdog_tripped);
+  CHECK(rig.emu.telemetry().v_mmps == 0.0);
+  const double travelled_m = (rig.emu.telemetry().odom_pose_mm.x_m - emu_before.x_m) * 1e-3;
+  REQUIRE(travelled_m > 0.3);  // it drove on for a while before its watchdog stopped it
+  std::string err;
+  REQUIRE(rig.server.open(&err));
+  REQUIRE(rig.server.link_to(rig.link, &err));
+  rig.events = 0;
+  REQUIRE(rig.connect());
+  CHECK((rig.events & arcos::kEventReconnected) != 0);
+  CHECK((rig.events & arcos::kEventOdomGap) == 0);  // nothing lost
+  rig.run_ms(300);
+  // The client's odometry moved with the robot's counters through the outage (a new session
+  // mapped onto the last known pose would have lost the travel).
+  const double client_m = rig.client.robot().odom.x_m;
+  const double emu_m = rig.emu.telemetry().odom_pose_mm.x_m * 1e-3;
+  CHECK(client_m == Approx(emu_m).margin(0.002));
+}
+
 TEST_CASE("p3dx hil: silent link (no SIPs) is detected within 500 ms", "[hil][p3dx]") {
   Rig rig({}, client_params());
   REQUIRE(rig.connect());
