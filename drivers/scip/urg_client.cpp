@@ -495,6 +495,7 @@ ReadResult UrgClient::read(core::LaserScan* scan, int wait_ms) {
       } else if (r.kind == StatusKind::kHardwareTrouble) {
         counters_.last_hardware_status = r.status.number();
         ++counters_.error_statuses;
+        ++counters_.hardware_troubles;
         enter_recovery(UrgError::kHardwareTrouble);
         return ReadResult::kRecovering;
       } else if (r.kind != StatusKind::kOk && r.kind != StatusKind::kResumed) {

@@ -99,6 +99,7 @@ struct UrgCounters {
   std::uint64_t scans = 0;
   std::uint64_t bad_frames = 0;        // dropped by the parser or not matching our MD
   std::uint64_t error_statuses = 0;
+  std::uint64_t hardware_troubles = 0;  // status 50..97 (each followed by a recovery)
   std::uint64_t recoveries = 0;
   std::uint64_t disconnects = 0;
   std::uint64_t reconnects = 0;

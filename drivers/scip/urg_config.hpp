@@ -19,6 +19,11 @@ struct UrgConfig {
   int drain_quiet_ms = 150;        // the line counts as quiet after this long without bytes
   int stream_timeout_ms = 600;     // no frame for this long while streaming: a stall
   int max_consecutive_errors = 5;  // bad frames / error statuses in a row before a reset
+  // The daemon's policy, not the client's: hardware trouble (status 50..97) is reset and
+  // resumed after, but this many within hardware_fault_window_s is a device fault (the robot
+  // stops, the daemon exits with the device code, the unit does not restart it).
+  int max_hardware_faults = 3;
+  double hardware_fault_window_s = 60.0;
   int backoff_initial_ms = 200;    // first retry delay after trouble ([serial.scip] reconnect_period_ms)
   int backoff_max_ms = 5000;
   int tm_samples = 5;              // TM1 round trips at open; the quickest one sets the offset

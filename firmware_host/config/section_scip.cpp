@@ -15,6 +15,8 @@ void read_section(TableReader& t, drivers::scip::UrgConfig& out) {
   t.get("drain_quiet_ms", out.drain_quiet_ms, 10, 2000);
   t.get("stream_timeout_ms", out.stream_timeout_ms, 150, 10'000);
   t.get("max_consecutive_errors", out.max_consecutive_errors, 1, 1000);
+  t.get("max_hardware_faults", out.max_hardware_faults, 1, 1000);
+  t.get("hardware_fault_window_s", out.hardware_fault_window_s, 1.0, 86400.0);
   t.get("backoff_max_ms", out.backoff_max_ms, 10, 600'000);
   t.get("tm_samples", out.tm_samples, 0, 100);
   t.get("drift_window_scans", out.drift_window_scans, 1, 1000);

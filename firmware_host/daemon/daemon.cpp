@@ -74,6 +74,7 @@ constexpr TimeNs kPlannerIdleNs = 200 * rt::kNsPerMs;
 constexpr double kBlockedGiveUp_s = 6.0;       // a goal braked for this long is given up
 constexpr double kOdomExtrapolateMax_s = 0.3;  // beyond the last SIP, at its speed, at most this
 constexpr TimeNs kOdomWaitMaxNs = 250 * rt::kNsPerMs;  // a SIP every 100 ms plus its time on the wire
+constexpr TimeNs kOdomGapNs = 500 * rt::kNsPerMs;      // SIPs this far apart: the link was lost between
 constexpr std::size_t kLatencyCapacity = 1 << 21;
 constexpr TimeNs kRelocTimeoutNs = 60 * rt::kNsPerS;  // lost this long: the robot stops, reported
 constexpr int kMaxLossEvents = 64;                     // losses and relocalizations kept for the summary
@@ -213,6 +214,9 @@ class Daemon {
   std::atomic<TimeNs> last_scan_ns_{0};
   std::atomic<std::uint64_t> stale_commands_{0}, dropped_scans_{0}, odom_extrapolated_{0};
   std::atomic<std::uint64_t> scans_in_{0};  // scans the scip thread read
+  // The drivers' link counters (each written by its own thread, read for the summary).
+  std::atomic<std::uint64_t> arcos_bad_checksums_{0}, arcos_junk_bytes_{0}, arcos_link_losses_{0}, arcos_reconnects_{0};
+  std::atomic<std::uint64_t> scip_bad_frames_{0}, scip_disconnects_{0}, scip_reconnects_{0}, scip_recoveries_{0};
   std::atomic<bool> low_battery_return_{false};
   std::atomic<bool> device_fault_{false};  // a fault a restart cannot cure: exit kExitDevice
   std::atomic<std::uint64_t> control_deadline_misses_{0}, localization_deadline_misses_{0};
@@ -255,7 +259,10 @@ class Daemon {
   std::array<double, kMaxLossEvents> lost_at_s_{}, found_at_s_{};
   std::atomic<int> n_lost_{0}, n_found_{0};
 
-  // Localization thread's odometry history.
+  // Localization thread's odometry history (SIPs after a gap re-anchored by odom_gap_offset_ at
+  // the odometry the localizer last used, last_odom_used_).
+  Pose2 odom_gap_offset_, last_odom_used_;
+  bool have_odom_used_ = false;
   std::array<OdomMsg, 256> odom_hist_{};
   std::size_t odom_count_ = 0, odom_head_ = 0;
 
@@ -431,6 +438,11 @@ void Daemon::arcos_thread() {
     if (ev & drivers::arcos::kEventStall) event("p3dx: wheel stall");
     if (ev & drivers::arcos::kEventCmdTimeout) event("p3dx: command timed out, stopped");
     if (ev & drivers::arcos::kEventOdomGap) event("p3dx: odometry gap (new session)");
+    const drivers::arcos::ClientStats& cs = client.stats();
+    arcos_bad_checksums_.store(cs.bad_checksums, std::memory_order_relaxed);
+    arcos_junk_bytes_.store(cs.junk_bytes, std::memory_order_relaxed);
+    arcos_link_losses_.store(cs.link_losses, std::memory_order_relaxed);
+    arcos_reconnects_.store(cs.reconnects, std::memory_order_relaxed);
     if (counting) allocations_.fetch_add(rt::thread_allocations() - a0, std::memory_order_relaxed);
     counting = client.state() == drivers::arcos::ClientState::kActive;
     while (next <= now) next += kArcosPeriodNs;
@@ -460,6 +472,12 @@ void Daemon::scip_thread() {
   const Pose2 T_bl = cfg_.localization.T_base_laser;
   bool reported = false;
   bool counting = false;
+  // Hardware trouble: each is reset and resumed; too many too close together is a device fault.
+  std::array<TimeNs, 64> troubles{};
+  std::size_t n_troubles = 0;
+  std::uint64_t troubles_seen = 0;
+  const std::size_t max_troubles = static_cast<std::size_t>(std::min(uc.max_hardware_faults, 64));
+  const TimeNs trouble_window_ns = static_cast<TimeNs>(uc.hardware_fault_window_s * 1e9);
   while (!shutting_down()) {
     if (client.state() == drivers::scip::ClientState::kInactive) {
       if (!client.activate()) {
@@ -474,6 +492,25 @@ void Daemon::scip_thread() {
     }
     const std::uint64_t a0 = rt::thread_allocations();
     const drivers::scip::ReadResult r = client.read(&msg->scan, 100);
+    const drivers::scip::UrgCounters& cn = client.counters();
+    scip_bad_frames_.store(cn.bad_frames, std::memory_order_relaxed);
+    scip_disconnects_.store(cn.disconnects, std::memory_order_relaxed);
+    scip_reconnects_.store(cn.reconnects, std::memory_order_relaxed);
+    scip_recoveries_.store(cn.recoveries, std::memory_order_relaxed);
+    if (cn.hardware_troubles != troubles_seen) {
+      troubles_seen = cn.hardware_troubles;
+      const TimeNs now = domain_->now_ns();
+      if (n_troubles == troubles.size()) n_troubles = 0;
+      troubles[n_troubles++] = now;
+      std::size_t recent = 0;
+      for (std::size_t i = 0; i < n_troubles; ++i) recent += now - troubles[i] <= trouble_window_ns;
+      event("urg: hardware trouble (status %d), %zu within %.0f s", cn.last_hardware_status, recent, uc.hardware_fault_window_s);
+      if (recent >= max_troubles && !device_fault_.exchange(true)) {
+        laser_streaming_.store(false);
+        domain_->post(kEvPose);  // the controller stops now
+        begin_shutdown("the laser keeps reporting hardware trouble");
+      }
+    }
     if (r == drivers::scip::ReadResult::kScan) {
       msg->arrival_mono_ns = rt::monotonic_now_ns();
       scans_in_.fetch_add(1, std::memory_order_relaxed);
@@ -500,9 +537,11 @@ void Daemon::scip_thread() {
       if (counting) allocations_.fetch_add(rt::thread_allocations() - a0, std::memory_order_relaxed);
       counting = true;
     } else if (r == drivers::scip::ReadResult::kRecovering || r == drivers::scip::ReadResult::kDisconnected) {
-      if (laser_streaming_.exchange(false))
+      if (laser_streaming_.exchange(false)) {
+        domain_->post(kEvPose);  // the controller stops now
         event("urg: %s (%s)", r == drivers::scip::ReadResult::kDisconnected ? "disconnected" : "recovering",
               std::string(drivers::scip::urg_error_text(client.last_error())).c_str());
+      }
       counting = false;
     } else if (r == drivers::scip::ReadResult::kNoScan && client.state() == drivers::scip::ClientState::kActive &&
                !laser_streaming_.exchange(true)) {
@@ -541,6 +580,18 @@ Pose2 Daemon::odom_at(TimeNs t) const {
 void Daemon::take_odometry() {
   OdomMsg o;
   while (odom_ring_.try_pop(o)) {
+    if (odom_count_ > 0 && have_odom_used_) {
+      const OdomMsg& newest = odom_hist_[(odom_head_ + odom_hist_.size() - 1) % odom_hist_.size()];
+      if (o.stamp_ns - newest.stamp_ns > kOdomGapNs) {
+        // SIPs again after a lost link: the scans have followed the robot meanwhile (on held
+        // odometry), so its travel in the gap is in the estimate already; the odometry goes on
+        // from where the localizer last used it rather than adding that travel a second time.
+        odom_gap_offset_ = last_odom_used_ * (odom_gap_offset_ * o.odom).inverse() * odom_gap_offset_;
+        event("odometry again after %.1f s without SIPs: taken up from the scans' estimate",
+              static_cast<double>(o.stamp_ns - newest.stamp_ns) * 1e-9);
+      }
+    }
+    o.odom = odom_gap_offset_ * o.odom;
     odom_hist_[odom_head_] = o;
     odom_head_ = (odom_head_ + 1) % odom_hist_.size();
     odom_count_ = std::min(odom_count_ + 1, odom_hist_.size());
@@ -581,7 +632,9 @@ void Daemon::localization_thread() {
     const TimeNs wait_from = domain_->now_ns();
     const TimeNs give_up = wait_from + kOdomWaitMaxNs;
     auto newest_odom = [&] { return odom_hist_[(odom_head_ + odom_hist_.size() - 1) % odom_hist_.size()].stamp_ns; };
-    while (newest_odom() < t_last && domain_->now_ns() < give_up && !shutting_down()) {
+    // ... while SIPs come: a silent link is not waited on at every scan (the scans would fall behind).
+    const bool sips_coming = t_last - newest_odom() < kOdomWaitMaxNs + 150 * rt::kNsPerMs;
+    while (sips_coming && newest_odom() < t_last && domain_->now_ns() < give_up && !shutting_down()) {
       if (domain_->wait(rt::WaitSpec{give_up, -1, -1, kEvOdom}, &seen_odom) == rt::WakeReason::kStopping) break;
       take_odometry();
     }
@@ -594,6 +647,8 @@ void Daemon::localization_thread() {
       first = false;
     }
     const core::LocalizationResult r = loc_->process(scan, odom0, odom1);
+    last_odom_used_ = odom1;
+    have_odom_used_ = true;
     const Pose2 est = loc_->pose();
     const core::LossVerdict lv = cfg_.relocalization.enabled ? loss_->update(*loc_, r) : core::LossVerdict{};
     if (lv.newly_lost) {
@@ -753,7 +808,10 @@ void Daemon::control_thread() {
           domain_->post(kEvGoalResult);
         }
       }
-      const bool hold = paused_.load() || held_by_robot_.load() || lost_gave_up_.load(std::memory_order_acquire);
+      // A laser that is away (its cable, its recovery) stops the robot at once, not at the
+      // stale pose's timeout: nothing else sees what is in front of it.
+      const bool hold = paused_.load() || held_by_robot_.load() || lost_gave_up_.load(std::memory_order_acquire) ||
+                        !laser_streaming_.load(std::memory_order_acquire);
       (void)cmd_ring_.try_push(CommandMsg{hold ? 0.0 : cmd.v_mps, hold ? 0.0 : cmd.w_radps, cmd.stamp_ns, arrival_mono});
       domain_->post(kEvCommand);
     };
@@ -1014,6 +1072,7 @@ void Daemon::supervisor_thread() {
   bool laser_silence_reported = false;
   bool rt_reported = false;
   std::uint64_t loc_progress_seen = 0, scans_in_seen = 0;
+  TimeNs last_scan_in_ns = -1;
   TimeNs loc_progress_ns = -1;
   bool loc_late = false;
   while (!shutting_down()) {
@@ -1048,6 +1107,12 @@ void Daemon::supervisor_thread() {
     }
     // Deadlines: scans come in but no pose goes out (the controller stops on the stale pose).
     const std::uint64_t scans_in = scans_in_.load();
+    if (scans_in != scans_in_seen) {
+      // Scans again after a gap (the laser was away): the localization's deadline runs from now.
+      if (last_scan_in_ns >= 0 && now - last_scan_in_ns > 3 * kSupervisorPeriodNs && loc_progress_ns >= 0)
+        loc_progress_ns = std::max(loc_progress_ns, now);
+      last_scan_in_ns = now;
+    }
     if (scans_done_.load() != loc_progress_seen) {
       loc_progress_seen = scans_done_.load();
       loc_progress_ns = now;
@@ -1320,6 +1385,28 @@ void Daemon::write_outputs(bool final_pass) {
   const io::Percentiles pw = io::percentiles(waits);
   sm.extra["odometry_wait_ms"] = {{"p50", pw.p50}, {"p99", pw.p99}, {"max", pw.max}};
   sm.extra["dropped_scans"] = dropped_scans_.load() + scan_ring_.dropped();
+  sm.extra["links"] = {{"arcos", {{"bad_checksums", arcos_bad_checksums_.load()}, {"junk_bytes", arcos_junk_bytes_.load()},
+                                  {"link_losses", arcos_link_losses_.load()}, {"reconnects", arcos_reconnects_.load()}}},
+                       {"scip", {{"bad_frames", scip_bad_frames_.load()}, {"disconnects", scip_disconnects_.load()},
+                                 {"reconnects", scip_reconnects_.load()}, {"recoveries", scip_recoveries_.load()}}}};
+  if (devices_ && final_pass) {
+    // What the simulated links did ([sim.faults.*]); read once the devices thread has ended.
+    const auto link = [](const hil::sim::LinkFaults& f) {
+      const auto dir = [](const hil::faults::FaultCounts& c) {
+        return nlohmann::json{{"bytes", c.bytes_in}, {"flipped", c.flipped}, {"dropped", c.dropped},
+                              {"duplicated", c.duplicated}, {"bursts", c.bursts}};
+      };
+      return nlohmann::json{{"to_host", dir(f.to_host)}, {"from_host", dir(f.from_host)}, {"outages", f.outages}};
+    };
+    sm.extra["faults_injected"] = {{"arcos", link(devices_->arcos_faults())}, {"scip", link(devices_->scip_faults())}};
+    nlohmann::json outs = nlohmann::json::array();
+    const auto s_of = [&](TimeNs t) { return t < 0 ? -1.0 : static_cast<double>(t - t0_ns_) * 1e-9; };
+    for (const hil::sim::OutageRecord& o : devices_->outages())
+      outs.push_back({{"device", o.device == 0 ? "p3dx" : "urg"}, {"from_s", s_of(o.down_ns)}, {"to_s", s_of(o.up_ns)},
+                      {"last_bytes_s", s_of(o.last_to_host_ns)}, {"moving", o.moving},
+                      {"stop_commanded_s", s_of(o.stop_commanded_ns)}, {"at_rest_s", s_of(o.at_rest_ns)}});
+    sm.extra["outages"] = outs;
+  }
   sm.extra["matched_mean"] = static_cast<double>(matched_sum) / n;
   sm.extra["speed"] = opt_.speed;
   sm.extra["config"] = opt_.config_file.string();
@@ -1445,6 +1532,9 @@ int Daemon::prepare() {
     dc.urg_timer_start_ms = opt_.urg_timer_start_ms;
     dc.events = opt_.sim_events;
     dc.kidnap_at_s = opt_.kidnap_at_s;
+    dc.arcos_faults = cfg_.sim.arcos_faults;
+    dc.scip_faults = cfg_.sim.scip_faults;
+    dc.urg_hardware_trouble_s = cfg_.sim.urg_hardware_trouble_s;
     devices_ = std::make_unique<hil::sim::SimDevices>(*world_, dc, *domain_);
     if (!devices_->open(&err)) {
       std::fprintf(stderr, "splamd: the simulated robot: %s\n", err.c_str());

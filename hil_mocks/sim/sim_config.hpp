@@ -3,6 +3,9 @@
 // (firmware_host/config/section_sim.cpp): what the lockstep harness needs beyond the features,
 // localization and map sections it shares with the real robot.
 #include <string>
+#include <vector>
+
+#include "hil_mocks/faults/fault_injector.hpp"
 
 namespace splam::hil::sim {
 
@@ -24,6 +27,10 @@ struct SimConfig {
   // The subclass the simulated robot names in its SYNC2 reply: another robot's (e.g. "p3at")
   // tests that the daemon refuses it.
   std::string robot_subclass = "p3dx-sh";
+  // [sim.faults.arcos], [sim.faults.scip]: byte faults and pulled cables on each link (none by
+  // default), for the reliability scenarios.
+  faults::FaultParams arcos_faults, scip_faults;
+  std::vector<double> urg_hardware_trouble_s;  // [sim.faults.scip] hardware_trouble_s: status 50, reset clears it
 };
 
 }  // namespace splam::hil::sim

@@ -64,6 +64,8 @@ SimDevices::SimDevices(const World& world, const SimDevicesConfig& config, rt::T
       robot_(world, robot_params(config), world.start()),
       history_(4096),
       laser_(laser_params(config), &world, [this](rt::TimeNs t) { return history_.at(t); }, domain.now_ns()),
+      to_host_{faults::FaultInjector(config.arcos_faults, config.seed * 4 + 0), faults::FaultInjector(config.scip_faults, config.seed * 4 + 1)},
+      from_host_{faults::FaultInjector(config.arcos_faults, config.seed * 4 + 2), faults::FaultInjector(config.scip_faults, config.seed * 4 + 3)},
       free_space_(FreeSpace::compute(world)),
       coverage_(free_space_) {
   t0_ns_ = domain.now_ns();
@@ -96,9 +98,48 @@ void SimDevices::queue_p3dx_output(rt::TimeNs t_ns) {
 void SimDevices::pump_p3dx_wire(rt::TimeNs t_ns) {
   queue_p3dx_output(t_ns);  // replies to what the host sent now
   while (!wire_.empty() && wire_.front().due_ns <= t_ns) {
-    (void)arcos_pty_.write_master(wire_.front().bytes, 50);
+    write_to_host(0, wire_.front().bytes);  // a pulled cable loses it
     wire_.pop_front();
   }
+}
+
+void SimDevices::write_to_host(int dev, std::span<const std::uint8_t> bytes) {
+  if (unplugged_[dev]) return;
+  last_to_host_ns_[dev] = robot_now_ns_;
+  faulted_.clear();
+  to_host_[dev].apply(bytes, faulted_);
+  (void)(dev == 0 ? arcos_pty_ : scip_pty_).write_master(faulted_, 50);
+}
+
+bool SimDevices::update_link(int dev, rt::TimeNs t_ns) {
+  const bool out = to_host_[dev].outage_at(static_cast<double>(t_ns - t0_ns_) * 1e-9) >= 0;
+  drivers::PtyPair& pty = dev == 0 ? arcos_pty_ : scip_pty_;
+  if (out && !unplugged_[dev]) {
+    // The cable pulled: the host's port hangs up; what was on the line is lost.
+    pty.close();
+    unplugged_[dev] = true;
+    const p3dx::P3dxTelemetry tel = robot_.telemetry();
+    std::lock_guard<std::mutex> lk(mu_);
+    ++outages_[dev];
+    OutageRecord o;
+    o.device = dev;
+    o.down_ns = t_ns;
+    o.last_to_host_ns = last_to_host_ns_[dev];
+    o.moving = std::abs(tel.v_mmps) > 1.0 || std::abs(tel.w_dps) > 0.5;
+    outage_log_.push_back(o);
+  } else if (!out && unplugged_[dev]) {
+    // Plugged back: a new port at the same link, as udev makes it. The URG-04LX, powered from
+    // its USB cable, boots again; the P3DX runs on its own battery and keeps its state.
+    std::string err;
+    if (pty.open(&err) && pty.link_to(dev == 0 ? arcos_link() : scip_link(), &err)) {
+      unplugged_[dev] = false;
+      if (dev == 1) laser_.power_cycle(t_ns);
+      std::lock_guard<std::mutex> lk(mu_);
+      for (OutageRecord& o : outage_log_)
+        if (o.device == dev && o.up_ns < 0) o.up_ns = t_ns;
+    }
+  }
+  return unplugged_[dev];
 }
 
 void SimDevices::step_to(rt::TimeNs t_ns) {
@@ -120,6 +161,12 @@ void SimDevices::step_to(rt::TimeNs t_ns) {
     if (e.kind == SimEvent::Kind::kBatteryVolts) robot_.set_battery_v(e.value);
     else robot_.press_motors_button();
   }
+  trouble_done_.resize(config_.urg_hardware_trouble_s.size(), false);
+  for (std::size_t i = 0; i < config_.urg_hardware_trouble_s.size(); ++i) {
+    if (trouble_done_[i] || t_ns - t0_ns_ < static_cast<rt::TimeNs>(config_.urg_hardware_trouble_s[i] * 1e9)) continue;
+    trouble_done_[i] = true;
+    laser_.inject_hardware_trouble(50, true);  // a transient fault: the client's reset clears it
+  }
   kidnap_done_.resize(config_.kidnap_at_s.size(), false);
   for (std::size_t k = 0; k < config_.kidnap_at_s.size(); ++k) {
     if (kidnap_done_[k] || t_ns - t0_ns_ < static_cast<rt::TimeNs>(config_.kidnap_at_s[k] * 1e9)) continue;
@@ -138,16 +185,22 @@ void SimDevices::step_to(rt::TimeNs t_ns) {
   }
   // The host's bytes, stamped now (the host-to-robot line's time is not modelled).
   for (;;) {
+    if (update_link(0, t_ns)) break;
     const drivers::IoResult r = arcos_pty_.read_master(buf, 0);
     if (r.status != drivers::IoStatus::kOk || r.bytes == 0) break;
-    robot_.receive({buf, r.bytes}, t_ns);
+    faulted_.clear();
+    from_host_[0].apply({buf, r.bytes}, faulted_);
+    robot_.receive(faulted_, t_ns);
     std::lock_guard<std::mutex> lk(mu_);
     log_.last_bytes_ns = t_ns;
   }
   for (;;) {
+    if (update_link(1, t_ns)) break;
     const drivers::IoResult r = scip_pty_.read_master(buf, 0);
     if (r.status != drivers::IoStatus::kOk || r.bytes == 0) break;
-    laser_.receive({reinterpret_cast<const char*>(buf), r.bytes}, t_ns);
+    faulted_.clear();
+    from_host_[1].apply({buf, r.bytes}, faulted_);
+    laser_.receive({reinterpret_cast<const char*>(faulted_.data()), faulted_.size()}, t_ns);
   }
   const p3dx::P3dxTelemetry tel = robot_.telemetry();
   history_.add(t_ns, tel.true_pose);
@@ -167,6 +220,12 @@ void SimDevices::step_to(rt::TimeNs t_ns) {
       log_.stopped_at_ns = kNever;
     } else if (log_.last_motion_ns >= 0 && log_.stopped_at_ns < 0) {
       log_.stopped_at_ns = t_ns;
+    }
+    for (OutageRecord& o : outage_log_) {
+      // Once the cable was pulled: the stop (a zero target, from the host or the robot's own
+      // watchdog), then the robot at rest.
+      if (o.stop_commanded_ns < 0 && tel.target_v_mmps == 0.0 && tel.target_w_dps == 0.0) o.stop_commanded_ns = t_ns;
+      if (o.stop_commanded_ns >= 0 && o.at_rest_ns < 0 && !moving) o.at_rest_ns = t_ns;
     }
     if (motors_were_enabled_ && !tel.motors_enabled) log_.motors_off_ns = t_ns;
     if (tel.motors_enabled) log_.motors_off_ns = kNever;
@@ -195,7 +254,7 @@ void SimDevices::step_to(rt::TimeNs t_ns) {
     }
   }
   std::string out = laser_.take_output();
-  if (!out.empty()) (void)scip_pty_.write_master({reinterpret_cast<const std::uint8_t*>(out.data()), out.size()}, 50);
+  if (!out.empty()) write_to_host(1, {reinterpret_cast<const std::uint8_t*>(out.data()), out.size()});
   pump_p3dx_wire(t_ns);
 }
 
@@ -209,10 +268,11 @@ void SimDevices::run(int slot) {
     if (!wire_.empty()) deadline = std::min(deadline, wire_.front().due_ns);
     rt::WaitSpec w;
     w.deadline_ns = deadline;
-    w.fd = arcos_pty_.master_fd();
-    w.channel = rt::pty_channel(arcos_pty_.slave_path(), false);
-    w.fd2 = scip_pty_.master_fd();
-    w.channel2 = rt::pty_channel(scip_pty_.slave_path(), false);
+    // A pulled cable has no port to wait on (the tick plugs it back in time).
+    w.fd = unplugged_[0] ? -1 : arcos_pty_.master_fd();
+    w.channel = unplugged_[0] ? -1 : rt::pty_channel(arcos_pty_.slave_path(), false);
+    w.fd2 = unplugged_[1] ? -1 : scip_pty_.master_fd();
+    w.channel2 = unplugged_[1] ? -1 : rt::pty_channel(scip_pty_.slave_path(), false);
     if (domain_.wait(w, nullptr) == rt::WakeReason::kStopping) break;
     const rt::TimeNs now = domain_.now_ns();
     step_to(now);
@@ -297,6 +357,21 @@ std::vector<KidnapRecord> SimDevices::kidnaps() const {
 SimDevices::CommandLog SimDevices::command_log() const {
   std::lock_guard<std::mutex> lk(mu_);
   return log_;
+}
+
+LinkFaults SimDevices::arcos_faults() const {
+  std::lock_guard<std::mutex> lk(mu_);
+  return {to_host_[0].counts(), from_host_[0].counts(), outages_[0]};
+}
+
+LinkFaults SimDevices::scip_faults() const {
+  std::lock_guard<std::mutex> lk(mu_);
+  return {to_host_[1].counts(), from_host_[1].counts(), outages_[1]};
+}
+
+std::vector<OutageRecord> SimDevices::outages() const {
+  std::lock_guard<std::mutex> lk(mu_);
+  return outage_log_;
 }
 
 }  // namespace splam::hil::sim

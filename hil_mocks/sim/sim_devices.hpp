@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "drivers/serial/pty.hpp"
+#include "hil_mocks/faults/fault_injector.hpp"
 #include "hil_mocks/p3dx/p3dx_emulator.hpp"
 #include "hil_mocks/sim/sim_config.hpp"
 #include "hil_mocks/urg04lx/pose_history.hpp"
@@ -49,6 +50,25 @@ struct SimDevicesConfig {
   double kidnap_min_distance_m = 3.0;    // ... at least this far from where it is
   double kidnap_min_turn_rad = 0.7853981633974483;  // ... and turned by at least this (45 deg)
   double kidnap_clearance_m = 0.5;       // ... onto a covered reachable cell this clear of the walls
+  // Byte faults and pulled cables on each link, both directions ([sim.faults.arcos], [sim.faults.scip]).
+  faults::FaultParams arcos_faults, scip_faults;
+  std::vector<double> urg_hardware_trouble_s;  // the URG reports status 50 at these times
+};
+
+/// A pulled cable and what the robot did meanwhile (the reliability scenarios' measure).
+struct OutageRecord {
+  int device = 0;                       // 0 the P3DX's cable, 1 the URG-04LX's
+  rt::TimeNs down_ns = 0, up_ns = -1;   // pulled, plugged back (-1: not yet)
+  rt::TimeNs last_to_host_ns = -1;      // the device's last bytes to the host before it
+  bool moving = false;                  // the robot was moving when it was pulled
+  rt::TimeNs stop_commanded_ns = -1;    // then: first time the robot's target speed was zero
+  rt::TimeNs at_rest_ns = -1;           // ... and first time it was at rest after that
+};
+
+/// What the fault injection did to one device's link (both directions).
+struct LinkFaults {
+  faults::FaultCounts to_host, from_host;
+  int outages = 0;  // cables pulled so far
 };
 
 /// One kidnap of the simulated robot: where the true robot was, where it was put (odometry untouched).
@@ -106,11 +126,18 @@ class SimDevices {
   CommandLog command_log() const;
   /// The kidnaps done so far, in time order.
   std::vector<KidnapRecord> kidnaps() const;
+  /// The faults injected so far on the P3DX's link and the URG's.
+  LinkFaults arcos_faults() const;
+  LinkFaults scip_faults() const;
+  std::vector<OutageRecord> outages() const;
 
  private:
   void step_to(rt::TimeNs t_ns);
   void pump_p3dx_wire(rt::TimeNs t_ns);
   void queue_p3dx_output(rt::TimeNs t_ns);
+  /// Pulls or plugs back a device's cable as its outages say; true while it is pulled.
+  bool update_link(int dev, rt::TimeNs t_ns);
+  void write_to_host(int dev, std::span<const std::uint8_t> bytes);
   /// A seeded random pose for kidnap k: a covered, reachable cell clear of the walls, at least
   /// kidnap_min_distance_m and kidnap_min_turn_rad from `from` (false: no such cell).
   bool kidnap_pose(std::size_t k, const core::Pose2& from, core::Pose2& to) const;
@@ -122,6 +149,13 @@ class SimDevices {
   PoseHistory history_;
   UrgEmulator laser_;
   drivers::PtyPair arcos_pty_, scip_pty_;
+  // Per device (0 the P3DX, 1 the URG): the faults toward the host and from it, the cable's state.
+  faults::FaultInjector to_host_[2], from_host_[2];
+  bool unplugged_[2] = {false, false};
+  int outages_[2] = {0, 0};
+  rt::TimeNs last_to_host_ns_[2] = {-1, -1};
+  std::vector<OutageRecord> outage_log_;
+  std::vector<std::uint8_t> faulted_;
   std::atomic<bool> stop_{false};
   std::atomic<rt::TimeNs> stop_at_ns_{0};
   rt::TimeNs t0_ns_ = 0;
@@ -136,6 +170,7 @@ class SimDevices {
   rt::TimeNs robot_now_ns_ = 0;
   std::vector<bool> event_done_;
   std::vector<bool> kidnap_done_;
+  std::vector<bool> trouble_done_;
   std::vector<std::uint8_t> out_buf_;
 
   mutable std::mutex mu_;  // the truth below
