@@ -518,3 +518,43 @@ TEST_CASE("stop and resume right after arriving at a candidate keep the new node
   if (ex.goal().kind == MotionGoal::Kind::kSegment)  // any new goal starts where the robot is
     CHECK((ex.goal().from - run.pose.translation()).norm() < 1e-9);
 }
+
+TEST_CASE("a candidate the robot could not reach is not drawn again", "[planner]") {
+  // The robot cannot get into the door (a person standing in it, a wall end the laser grazed):
+  // every move whose end lies within 0.8 m of the door's centre fails where it started.
+  const Vec2 door(kRoomW_m, 0.5 * (kDoorLo_m + kDoorHi_m));
+  auto run_with = [&](double radius_m, std::vector<Vec2>& failed, std::vector<Vec2>& drawn_after) {
+    core::PlannerParams p;
+    p.failed_target_radius_m = radius_m;
+    Run run;
+    run.walls = two_rooms();
+    const auto map = map_of(run.walls);
+    run.map = map.get();
+    run.pose = kStart;
+    core::SrtExplorer ex(p);
+    ex.reset(11);
+    for (int step = 0; step < kMaxSteps && ex.state() != ExplorerState::kFinished; ++step) {
+      const MotionGoal g = ex.goal();
+      const bool candidate = g.kind == MotionGoal::Kind::kSegment && ex.state() == ExplorerState::kMoving;
+      if (candidate && (g.to - door).norm() < 0.8) {
+        for (const Vec2& f : failed)
+          if ((g.to - f).norm() < 0.5) drawn_after.push_back(g.to);
+        failed.push_back(g.to);
+        ex.on_goal_result(false, run.pose);  // stays where it was
+      } else {
+        run.execute(ex);
+      }
+      run.record_goal(ex);
+      run.give_scan(ex);
+      run.record_goal(ex);
+    }
+  };
+  std::vector<Vec2> failed_on, again_on, failed_off, again_off;
+  run_with(0.5, failed_on, again_on);
+  run_with(0.0, failed_off, again_off);
+  INFO("with the memory: " << failed_on.size() << " failed, " << again_on.size() << " drawn again; without: "
+                           << failed_off.size() << " failed, " << again_off.size() << " drawn again");
+  REQUIRE_FALSE(failed_on.empty());
+  CHECK(again_on.empty());      // never within 0.5 m of a spot already failed
+  CHECK_FALSE(again_off.empty());  // without it the same spot comes back
+}
