@@ -802,7 +802,14 @@ void Daemon::control_thread() {
                              t_s - goal_started_s > goal_budget_s;
         if (cmd.state == core::ControllerState::kArrived || gave_up) {
           const bool reached = cmd.state == core::ControllerState::kArrived;
-          if (!reached) ctl.cancel();
+          if (!reached) {
+            ctl.cancel();
+            event("goal %u (%s to %.2f,%.2f) given up: %s", goal_seen,
+                  goal.goal_kind == static_cast<std::uint8_t>(core::MotionGoal::Kind::kTurn) ? "turn" : "segment", goal.to_x, goal.to_y,
+                  cmd.state == core::ControllerState::kGaveUp ? "the controller's recovery gave up (poses of low quality)"
+                  : blocked_s > kBlockedGiveUp_s              ? "blocked by the safety checks"
+                                                              : "over its time budget");
+          }
           goal_active = false;
           (void)result_ring_.try_push(GoalResultMsg{goal_seen, reached, in.T_map_base});
           domain_->post(kEvGoalResult);
