@@ -14,7 +14,7 @@ target_compile_definitions(splam_test_support PUBLIC
 target_link_libraries(splam_test_support PUBLIC Catch2::Catch2)
 
 file(GLOB_RECURSE test_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
-list(FILTER test_srcs EXCLUDE REGEX "/(support|bench)/")
+list(FILTER test_srcs EXCLUDE REGEX "/(support|bench|fuzz)/")
 set(test_dirs "")
 foreach(f ${test_srcs})
   get_filename_component(d ${f} DIRECTORY)
@@ -32,10 +32,12 @@ foreach(d ${test_dirs})
   target_link_libraries(test_${name} PRIVATE splam_test_support Catch2::Catch2WithMain
     splam_host splam_hil splam_drivers splam_rt splam_core)
   add_dependencies(test_${name} splam_config_copy)
+  # --warn NoTests: a ctest entry whose filter matches no TEST_CASE fails instead of passing
+  # empty (a ';' in a test's name splits it into two such entries: names must not hold one).
   catch_discover_tests(test_${name}
     TEST_PREFIX "${rel}: "
     PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 600 LABELS "${label}"
-    EXTRA_ARGS --warn NoAssertions)
+    EXTRA_ARGS --warn NoAssertions --warn NoTests)
 endforeach()
 
 add_subdirectory(bench)

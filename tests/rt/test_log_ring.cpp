@@ -69,7 +69,7 @@ TEST_CASE("mpsc ring: four producers, per-producer order and total count", "[rt]
   CHECK_FALSE(ring.try_pop(v));
 }
 
-TEST_CASE("log ring: push copies, truncates and stamps; no allocation", "[rt]") {
+TEST_CASE("log ring: push copies, truncates and stamps, no allocation", "[rt]") {
   SimClock clock(123'000'000'000);
   LogRing ring(clock, 8);
   REQUIRE(alloc_hook_installed());

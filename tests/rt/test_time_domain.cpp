@@ -157,7 +157,7 @@ TEST_CASE("simulated time: every thread waiting on nothing is reported, not hung
   CHECK(d.deadlock_report().find("x(waiting ev 3)") != std::string::npos);
 }
 
-TEST_CASE("real time domain: an event posted from another thread wakes the waiter; deadlines hold") {
+TEST_CASE("real time domain: an event posted from another thread wakes the waiter, deadlines hold") {
   RealTimeDomain d;
   std::uint64_t seen = 0;
   const TimeNs t0 = d.now_ns();

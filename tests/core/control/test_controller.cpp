@@ -32,7 +32,7 @@ void scene(Rig& rig) {
 
 }  // namespace
 
-TEST_CASE("each command carries its pose's stamp; is_stale", "[core][control]") {
+TEST_CASE("each command carries its pose's stamp, is_stale", "[core][control]") {
   Rig rig;
   rig.ctl.set_goal({{0.0, 0.0}, {2.0, 0.0}});
   for (int i = 0; i < 5; ++i) {

@@ -112,7 +112,7 @@ TEST_CASE("recovery: quality back (with hysteresis) resumes the goal", "[core][c
   CHECK((rig.T_map_base.translation() - Vec2(10.0, 0.0)).norm() < p.reach_m);
 }
 
-TEST_CASE("recovery without a safe way back gives up after the turn; a reached last good pose too",
+TEST_CASE("recovery without a safe way back gives up after the turn, a reached last good pose too",
           "[core][control]") {
   Rig rig;
   const bool safe = GENERATE(false, true);

@@ -127,7 +127,7 @@ TEST_CASE("a 1.2 m door centred on the path is passed without a safety intervent
   }
 }
 
-TEST_CASE("sonar echoes the laser does not see: glass ahead, an obstacle at the side; not behind", "[core][control]") {
+TEST_CASE("sonar echoes the laser does not see: glass ahead, an obstacle at the side, not behind", "[core][control]") {
   Rig rig;
   rig.sonars = sonar_ring();
   cruise(rig);  // every sonar without echo (5 m) meanwhile: ignored

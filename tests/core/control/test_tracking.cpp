@@ -83,7 +83,7 @@ TEST_CASE("a target behind is turned to in place before driving", "[core][contro
   CHECK((rig.T_map_base.translation() - Vec2(-2.0, 0.0)).norm() < rig.ctl.params().reach_m);
 }
 
-TEST_CASE("a final heading is turned to at arrival; turn_in_place and turn_by", "[core][control]") {
+TEST_CASE("a final heading is turned to at arrival, turn_in_place and turn_by", "[core][control]") {
   Rig rig;
   SegmentGoal g{{0.0, 0.0}, {1.5, 0.0}, true, -kPi / 2};
   rig.ctl.set_goal(g);

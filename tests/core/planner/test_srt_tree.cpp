@@ -71,7 +71,7 @@ TEST_CASE("an LSR off-centre in a narrow corridor still reaches along it", "[pla
   CHECK(t.range(n, t.bin_of(n, 1.5708)) > 3.0);
 }
 
-TEST_CASE("unseen directions are outside the LSR; free arcs covered by another LSR are not free", "[planner]") {
+TEST_CASE("unseen directions are outside the LSR, free arcs covered by another LSR are not free", "[planner]") {
   core::PlannerParams p;
   core::SrtTree t(p);
   std::vector<test::Wall> walls;

@@ -239,7 +239,7 @@ TEST_CASE("splamd --sim: a low battery sends the robot back to the root, where i
   fs::remove_all(d);
 }
 
-TEST_CASE("splamd --sim: the robot's own motors button holds it; the daemon never re-enables the motors") {
+TEST_CASE("splamd --sim: the robot's own motors button holds it, the daemon never re-enables the motors") {
   const fs::path d = fresh_dir("button");
   REQUIRE(run({"--sim", "--quiet", "--duration", "40", "--sim-event", "20:motors-button", "--out", (d / "out").string()},
               d / "log") == 0);

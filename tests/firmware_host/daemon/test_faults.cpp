@@ -87,7 +87,7 @@ TEST_CASE("splamd --sim: the P3DX's cable pulled for 5 s: its watchdog stops it,
   fs::remove_all(d);
 }
 
-TEST_CASE("splamd --sim: byte errors on both links are caught and counted; the robot explores on without contact") {
+TEST_CASE("splamd --sim: byte errors on both links are caught and counted, the robot explores on without contact") {
   // The issue's rates: 1 in 10 000 on the laser's link, 1 in 1 000 on the P3DX's.
   const fs::path d = fresh_dir("faults-bytes");
   const std::string cfg = config_with(d, "bytes", "[sim.faults.arcos]\nbit_flip_rate = 0.001\n[sim.faults.scip]\nbit_flip_rate = 0.0001\n");
@@ -107,7 +107,7 @@ TEST_CASE("splamd --sim: byte errors on both links are caught and counted; the r
   fs::remove_all(d);
 }
 
-TEST_CASE("splamd --sim: laser hardware trouble: reset and resumed after one; three within 60 s stop the robot and exit 69") {
+TEST_CASE("splamd --sim: laser hardware trouble: reset and resumed after one, three within 60 s stop the robot and exit 69") {
   const fs::path d = fresh_dir("faults-trouble");
   SECTION("one: reset, streaming again, the run goes on") {
     REQUIRE(run_sim(d, config_with(d, "one", "[sim.faults.scip]\nhardware_trouble_s = [40.0]\n"), "one", 70) == 0);

@@ -86,7 +86,7 @@ void shift_notes(const fs::path& from, const fs::path& to, unsigned long long la
 
 }  // namespace
 
-TEST_CASE("splamd --sim: graph corrections land at a fixed scan; same trajectory at two speeds; the replay applies them where noted") {
+TEST_CASE("splamd --sim: graph corrections land at a fixed scan, repeat at two speeds, and the replay applies them where noted") {
   const fs::path d = fresh_dir("graph-schedule");
   const std::string cfg = busy_graph_config(d);
   const fs::path rec = d / "run.splamrec";

@@ -245,7 +245,7 @@ TEST_CASE("carmen reader refuses a log with 20 % malformed lines, naming the sha
   CHECK(reader.error().empty());
 }
 
-TEST_CASE("carmen reader: a few bad lines at the start do not refuse a log; the share is checked at the end",
+TEST_CASE("carmen reader: a few bad lines at the start do not refuse a log, the share is checked at the end",
           "[host][io]") {
   // 8 bad lines of the first 10: 4 % of 200 lines when the share is first checked.
   const fs::path start = temp_file("bad_start.clf");

@@ -53,7 +53,7 @@ TEST_CASE("run store: the oldest runs and recordings go first until the folder f
   fs::remove_all(root);
 }
 
-TEST_CASE("run store: [output] sets the runs folder and its size; the default follows systemd's StateDirectory", "[host]") {
+TEST_CASE("run store: [output] sets the runs folder and its size, the default follows systemd's StateDirectory", "[host]") {
   const SplamConfig c = load_config_string("[output]\nruns_dir = \"/data/runs\"\nkeep_mib = 100\n", "t.toml");
   CHECK(c.output.runs_dir == "/data/runs");
   CHECK(c.output.keep_mib == 100);

@@ -87,7 +87,7 @@ TEST_CASE("explore: every goal segment keeps the robot disk off the walls", "[ex
   CHECK(bad == 0);
 }
 
-TEST_CASE("explore: the same seed gives the same tree, commands and trajectory; another seed another tree",
+TEST_CASE("explore: the same seed gives the same tree, commands and trajectory, another seed another tree",
           "[explore]") {
   const hil::World world = world_of("office");
   auto run = [&](std::uint32_t seed) {

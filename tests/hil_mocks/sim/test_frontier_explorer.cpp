@@ -158,7 +158,7 @@ Exploration explore(const World& world, int max_plans = 400) {
 
 }  // namespace
 
-TEST_CASE("frontier explorer: a scan makes free, occupied and unknown cells; no-return beams clear to 4 m",
+TEST_CASE("frontier explorer: a scan makes free, occupied and unknown cells, no-return beams clear to 4 m",
           "[frontier]") {
   SECTION("a hit is occupied, the way to it free, behind the laser unknown") {
     const World world = World::load_string(kHall, "hall.json");
