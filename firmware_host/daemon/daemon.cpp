@@ -86,7 +86,11 @@ template <typename Fn>
 bool atomic_write(const fs::path& path, Fn&& write, std::string& err) {
   fs::path tmp = path;
   tmp += ".tmp";
-  if (!write(tmp, err)) return false;
+  if (!write(tmp, err)) {
+    std::error_code ec;
+    fs::remove(tmp, ec);  // a full disk: the half-written copy goes, the last whole file stays
+    return false;
+  }
   std::error_code ec;
   fs::rename(tmp, path, ec);
   if (ec) {
@@ -1426,7 +1430,10 @@ void Daemon::write_outputs(bool final_pass) {
   if (ok) ok = atomic_write(out_ / "summary.json", [&](const fs::path& p, std::string& e) { return io::write_summary_json(p, sm, e); }, err);
   if (!ok) {
     // Reported once a run; the run goes on and the last complete files stay.
-    if (write_failures_++ == 0) events_.event(sm.duration_s, "cannot write the outputs: " + err);
+    if (write_failures_++ == 0) {
+      events_.event(sm.duration_s, "cannot write the outputs: " + err);
+      std::fprintf(stderr, "splamd: %.3f cannot write the outputs: %s (the run goes on; reported once)\n", sm.duration_s, err.c_str());
+    }
   }
 }
 

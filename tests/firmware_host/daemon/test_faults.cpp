@@ -4,6 +4,7 @@
 // clock.
 #include <catch2/catch.hpp>
 
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <string>
@@ -138,5 +139,32 @@ TEST_CASE("splamd --sim: a faults section with a wrong value is refused, naming 
   CHECK(slurp(d / "o1.log").find("outages_s") != std::string::npos);
   CHECK(run_sim(d, config_with(d, "rate", "[sim.faults.arcos]\ndrop_rate = 2.0\n"), "o2", 5) == 78);
   CHECK(slurp(d / "o2.log").find("drop_rate") != std::string::npos);
+  fs::remove_all(d);
+}
+
+TEST_CASE("splamd --sim: the output disk full: the run goes on, the failure is reported once, the last map stays readable") {
+  const fs::path d = fresh_dir("faults-disk-full");
+  const fs::path out = d / "out";
+  fs::create_directories(out);
+  // A small file system of its own (root only: CI runs as root); most of it taken before the run.
+  if (std::system(("mount -t tmpfs -o size=1200k tmpfs " + out.string() + " 2>/dev/null").c_str()) != 0) {
+    fs::remove_all(d);
+    splam::test::skip_test("cannot mount a tmpfs here (needs root): the full-disk case is not run");
+  }
+  { std::ofstream(out / "filler") << std::string(1050 * 1024, 'x'); }
+  const int rc = run({"--sim", "--world", "corridors", "--seed", "1", "--duration", "90", "--quiet", "--out", out.string()},
+                     d / "log");
+  const std::string log = slurp(d / "log");
+  std::size_t reports = 0;
+  for (std::size_t at = log.find("cannot write the outputs"); at != std::string::npos; at = log.find("cannot write the outputs", at + 1))
+    ++reports;
+  const bool map_readable = fs::exists(out / "map.json") && nlohmann::json::accept(slurp(out / "map.json"));
+  const bool no_leftovers = !fs::exists(out / "map.svg.tmp") && !fs::exists(out / "trajectory.csv.tmp");
+  (void)std::system(("umount " + out.string()).c_str());
+  INFO(log);
+  CHECK(rc == 0);                 // the run went on to its end
+  CHECK(reports == 1);            // said once
+  CHECK(map_readable);            // the last whole map.json
+  CHECK(no_leftovers);            // no half-written copies taking the space
   fs::remove_all(d);
 }
