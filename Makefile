@@ -26,7 +26,7 @@ else
 endif
 CTEST_FLAGS += --output-on-failure --timeout 900 -j $(JOBS)
 
-.PHONY: logs all deps configure build test bench demo eval install package clean
+.PHONY: logs all deps configure build test bench demo eval install package clean fuzz
 
 all: build
 
@@ -76,6 +76,18 @@ install: build
 # The Debian package, $(BUILD_DIR)/splamd_<version>_amd64.deb (cmake/packaging.cmake).
 package: build
 	cd $(BUILD_DIR) && cpack -G DEB
+
+# libFuzzer over the byte parsers and file loaders (docs/fuzzing.md): clang in build-fuzz, the
+# product's g++ build untouched. Each target runs FUZZ_SECONDS; FUZZ_TARGETS="arcos scip" narrows.
+FUZZ_SECONDS ?= 30
+FUZZ_PACKAGES := clang libclang-rt-14-dev llvm
+fuzz: deps
+	@missing=$$(for p in $(FUZZ_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null | grep -q 'install ok installed' || echo $$p; done); \
+	if [ -z "$$missing" ]; then :; \
+	elif [ "$$(id -u)" = 0 ]; then echo "fuzz: installing $$missing"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing; \
+	else echo "fuzz: missing packages; run as root:"; echo "  apt-get update && apt-get install -y $$missing"; exit 1; fi
+	@bash tests/fuzz/run_fuzz.sh build-fuzz $(FUZZ_SECONDS) $(JOBS) "$(FUZZ_TARGETS)"
 
 clean:
 	rm -rf build build-asan build-tsan
