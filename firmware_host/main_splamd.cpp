@@ -24,6 +24,7 @@ constexpr const char* kUsage =
     "       splamd --sim [--world FILE|NAME] [--seed N] [--speed X] [--duration S]\n"
     "              [--urg-timer-start MS] [--sim-event T:battery=V|T:motors-button]\n"
     "              [--kidnap-at S]... (the true robot teleported at S s: kidnap recovery)\n"
+    "              [--patrol-until S] (explored, drive between tree nodes until S s: soak runs)\n"
     "              [--config FILE] [--record FILE] --out DIR\n"
     "       splamd --replay FILE --out DIR\n"
     "       splamd --check-config FILE | --list-devices | --version | --help\n"
@@ -150,6 +151,9 @@ int main(int argc, char** argv) {
           return usage_error("--sim-event: unknown event '" + what + "' (battery=VOLTS, motors-button)");
         }
         o.sim_events.push_back(e);
+      } else if (k == "--patrol-until") {
+        if (!parse_number(value().c_str(), x) || x <= 0) return usage_error("--patrol-until needs positive seconds");
+        o.patrol_until_s = x;
       } else if (k == "--kidnap-at") {
         if (!parse_number(value().c_str(), x) || x <= 0) return usage_error("--kidnap-at needs positive seconds");
         o.kidnap_at_s.push_back(x);

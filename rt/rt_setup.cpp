@@ -2,8 +2,10 @@
 
 #include <sched.h>
 #include <sys/mman.h>
+#include <unistd.h>
 
 #include <cerrno>
+#include <cstdio>
 #include <cstdlib>
 #include <cstring>
 
@@ -47,6 +49,16 @@ const RtOps& rt_ops_from_env() {
 }
 
 // noinline + volatile: the compiler may neither drop the touches nor fold the array away.
+std::size_t resident_kib() {
+  std::FILE* f = std::fopen("/proc/self/statm", "r");
+  if (f == nullptr) return 0;
+  unsigned long size = 0, resident = 0;
+  const int n = std::fscanf(f, "%lu %lu", &size, &resident);
+  std::fclose(f);
+  if (n != 2) return 0;
+  return static_cast<std::size_t>(resident) * static_cast<std::size_t>(::sysconf(_SC_PAGESIZE)) / 1024;
+}
+
 __attribute__((noinline)) void prefault_stack(std::size_t bytes) {
   constexpr std::size_t kChunk = 16 * 1024;
   if (bytes == 0) return;

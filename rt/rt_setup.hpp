@@ -38,6 +38,9 @@ struct ThreadRtParams {
 
 /// Touches `bytes` of the calling thread's stack so later page faults do not hit a real-time loop.
 void prefault_stack(std::size_t bytes = 256 * 1024);
+/// This process's resident memory in KiB (/proc/self/statm), 0 if unknown. Reads a file: not for
+/// real-time threads (the supervisor samples it).
+std::size_t resident_kib();
 
 class RtSetup {
  public:

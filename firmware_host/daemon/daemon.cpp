@@ -228,6 +228,10 @@ class Daemon {
   void stall_if_due(const char* thread);
   std::atomic<std::uint64_t> allocations_{0};
   std::atomic<int> features_{0};
+  // The supervisor's memory samples (a soak's measure): resident size every 60 s of run time.
+  static constexpr std::size_t kRssSamples = 4096;
+  std::array<std::array<double, 2>, kRssSamples> rss_kib_{};  // time (s), resident KiB
+  std::atomic<std::size_t> n_rss_{0};
   std::uint64_t max_scans_ = 0;  // replay: the recorded run's scan count
   const char* shutdown_reason_ = "";
 
@@ -1081,6 +1085,7 @@ void Daemon::supervisor_thread() {
   std::uint64_t scans_seen = 0;
   TimeNs scans_stalled_since = -1;
   bool laser_silence_reported = false;
+  TimeNs next_rss = domain_->now_ns();
   bool rt_reported = false;
   std::uint64_t loc_progress_seen = 0, scans_in_seen = 0;
   TimeNs last_scan_in_ns = -1;
@@ -1093,6 +1098,14 @@ void Daemon::supervisor_thread() {
     const double t_s = static_cast<double>(now - t0_ns_) * 1e-9;
     if (!rt_reported && !rt_setup_.warning().empty()) event("%s", rt_setup_.warning().c_str());
     rt_reported = true;
+    if (now >= next_rss) {
+      next_rss += 60 * rt::kNsPerS;
+      const std::size_t k = n_rss_.load(std::memory_order_relaxed);
+      if (k < kRssSamples) {
+        rss_kib_[k] = {t_s, static_cast<double>(rt::resident_kib())};
+        n_rss_.store(k + 1, std::memory_order_release);
+      }
+    }
     if (g_signal != 0) {
       begin_shutdown(g_signal == SIGINT ? "SIGINT" : "SIGTERM");
       break;
@@ -1359,7 +1372,20 @@ void Daemon::write_outputs(bool final_pass) {
   PlannerMsg pm;
   const bool have_pm = planner_box_.read_latest(pm);
   sm.srt_nodes = have_pm ? pm.nodes : 0;
+  // A soak's measure: the per-scan pipeline's first and last 10 minutes (6 000 scans at 10 Hz),
+  // taken before percentiles() sorts them, and the resident memory every 60 s.
+  constexpr std::size_t kTenMinutes = 6000;
+  if (lat.size() >= 2 * kTenMinutes) {
+    std::vector<double> first(lat.begin(), lat.begin() + kTenMinutes), last(lat.end() - kTenMinutes, lat.end());
+    const io::Percentiles pf = io::percentiles(first), pl = io::percentiles(last);
+    sm.extra["latency_us_first_10min"] = {{"p50", pf.p50}, {"p99", pf.p99}, {"max", pf.max}};
+    sm.extra["latency_us_last_10min"] = {{"p50", pl.p50}, {"p99", pl.p99}, {"max", pl.max}};
+  }
   sm.latency_us = io::percentiles(lat);
+  nlohmann::json rss = nlohmann::json::array();
+  for (std::size_t i = 0; i < std::min(n_rss_.load(std::memory_order_acquire), kRssSamples); ++i)
+    rss.push_back({rss_kib_[i][0], rss_kib_[i][1]});
+  sm.extra["rss_kib"] = rss;
   sm.allocations_after_init = allocations_.load();
   std::vector<double> e2e;
   const std::size_t ne = std::min(n_e2e_.load(), latency_e2e_us_.size());
@@ -1575,7 +1601,9 @@ int Daemon::prepare() {
   }
   loc_ = std::make_unique<core::Localizer>(cfg_.features, cfg_.localization, cfg_.map);
   graph_ = std::make_unique<core::GraphMapper>(cfg_.graph);
-  srt_ = std::make_unique<core::SrtExplorer>(planner_params(cfg_));
+  core::PlannerParams pp = planner_params(cfg_);
+  if (opt_.patrol_until_s > 0.0) pp.patrol_until_s = opt_.patrol_until_s;
+  srt_ = std::make_unique<core::SrtExplorer>(pp);
   srt_->reset(opt_.seed);
   loss_ = std::make_unique<core::LossDetector>(cfg_.relocalization);
   core::GlobalMatcherParams gmp;

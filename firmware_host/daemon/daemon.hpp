@@ -36,6 +36,7 @@ struct DaemonOptions {
   std::string ctl_socket;             // empty: the default place
   bool quiet = false;                 // no status line
   std::vector<double> kidnap_at_s;    // --kidnap-at (--sim): the true robot teleported at these times
+  double patrol_until_s = 0.0;        // --patrol-until: once explored, drive between tree nodes until then
   std::vector<hil::sim::SimEvent> sim_events;  // --sim-event: the simulated robot's battery, its button
   struct Stall {                      // --stall (a test hook): a thread does nothing for a while
     std::string thread;               // "control" or "localization"

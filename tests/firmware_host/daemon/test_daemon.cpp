@@ -49,6 +49,9 @@ TEST_CASE("splamd --sim: the run's outputs carry every key of the contract") {
   CHECK(s["allocations_after_init"].get<int>() == 0);
   CHECK(s["collisions"].get<int>() == 0);
   CHECK(s["ate_rmse_m"].get<double>() < 0.05);
+  // The supervisor's memory samples (a soak's measure), every 60 s from the start.
+  REQUIRE(s["rss_kib"].size() == 1);
+  CHECK(s["rss_kib"][0][1].get<double>() > 1000.0);
   for (const char* f : {"trajectory.csv", "map.json", "map.svg", "map.pgm", "map.yaml", "events.log"})
     CHECK(fs::file_size(d / "out" / f) > 0);
   CHECK(slurp(d / "out" / "trajectory.csv").rfind("t,est_x,est_y,est_th,odo_x,odo_y,odo_th,true_x,true_y,true_th,matched,quality", 0) == 0);
@@ -270,6 +273,8 @@ TEST_CASE("splamd: bad input gets the exit code of the README's table and a mess
   CHECK(run({"--frobnicate"}, d / "usage.log") == 64);
   CHECK(slurp(d / "usage.log").find("--frobnicate") != std::string::npos);
   CHECK(run({"--sim"}, d / "noout.log") == 64);
+  CHECK(run({"--sim", "--patrol-until", "soon", "--out", (d / "o0").string()}, d / "patrol.log") == 64);
+  CHECK(slurp(d / "patrol.log").find("--patrol-until") != std::string::npos);
   {
     std::ofstream(d / "bad.toml") << "[planner]\nperception_radius_m = \"far\"\n";
   }
