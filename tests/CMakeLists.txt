@@ -32,12 +32,15 @@ foreach(d ${test_dirs})
   target_link_libraries(test_${name} PRIVATE splam_test_support Catch2::Catch2WithMain
     splam_host splam_hil splam_drivers splam_rt splam_core)
   add_dependencies(test_${name} splam_config_copy)
-  # --warn NoTests: a ctest entry whose filter matches no TEST_CASE fails instead of passing
-  # empty (a ';' in a test's name splits it into two such entries: names must not hold one).
   catch_discover_tests(test_${name}
     TEST_PREFIX "${rel}: "
     PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 600 LABELS "${label}"
-    EXTRA_ARGS --warn NoAssertions --warn NoTests)
+    EXTRA_ARGS --warn NoAssertions)
 endforeach()
+
+# A ';' in a test's name splits it into two ctest entries that match nothing and pass empty
+# (Catch2 2.13 takes one --warn, NoAssertions above, so NoTests cannot guard it): refused here.
+add_test(NAME "tests: no TEST_CASE name holds a semicolon"
+  COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/support/check_test_names.sh ${CMAKE_CURRENT_SOURCE_DIR})
 
 add_subdirectory(bench)
