@@ -35,9 +35,6 @@ struct PlannerParams {
   int lsr_bins = 180;                // directions of a star LSR (2 degrees each)
   double step_fraction = 0.6;        // a candidate at this fraction of the LSR's extent in its direction
   double min_step_m = 0.6;           // candidates nearer the current node are not valid
-  // A candidate the robot set out for and could not reach (blocked, given up) is remembered:
-  // candidates within this of one are not valid (the same unreachable spot is not drawn again).
-  double failed_target_radius_m = 0.5;
   int max_failed_draws = 40;         // draws at a node before it counts as exhausted
   double free_arc_bias = 0.9;        // share of draws aimed at the free arcs (the rest uniform)
   double min_free_arc_rad = 0.07;    // free arcs narrower than this (4 degrees) are noise

@@ -56,7 +56,6 @@ double SrtExplorer::uniform() {
 
 void SrtExplorer::reset(std::uint64_t seed) {
   tree_.clear();
-  n_failed_ = 0;
   rng_ = seed * 0x2545F4914F6CDD1Dull + 0x1234567ull;
   current_ = -1;
   perceiving_ = -1;
@@ -146,8 +145,6 @@ void SrtExplorer::on_goal_result(bool reached, const Pose2& T_map_base) {
         state_ = ExplorerState::kPerceiving;  // the next scan is the new node's
         return;
       }
-      failed_[static_cast<std::size_t>(n_failed_ % kFailedTargets)] = goal_.to;
-      ++n_failed_;
       // Could not reach the candidate: count a failed draw and go back to the node (the way came
       // along one of its LSR's rays, so it is clear).
       if (current_ >= 0) {
@@ -346,13 +343,6 @@ double SrtExplorer::clearance_m(int node, const Vec2& q) const {
   return std::sqrt(best2) + params_.robot_radius_m + params_.safety_margin_m;
 }
 
-bool SrtExplorer::near_failed(const Vec2& q) const {
-  const double r2 = params_.failed_target_radius_m * params_.failed_target_radius_m;
-  for (int i = 0; i < std::min(n_failed_, kFailedTargets); ++i)
-    if ((failed_[static_cast<std::size_t>(i)] - q).squaredNorm() < r2) return true;
-  return false;
-}
-
 bool SrtExplorer::ray_in_lsr(int node, const Vec2& q) const {
   const Vec2 c = tree_.node(node).T_map_node.translation();
   const Vec2 d = q - c;
@@ -425,7 +415,6 @@ int SrtExplorer::plan_candidates(int from, const FeatureMap& map) {
       }
     }
     if (!found) continue;  // explored in that direction
-    if (near_failed(q)) continue;  // set out for before, and not reached
     if (params_.boundary.vertices.size() >= 3 && !params_.boundary.contains(q)) continue;
     bool in_zone = false;
     for (const Polygon2& z : params_.keep_out) in_zone = in_zone || z.contains(q);

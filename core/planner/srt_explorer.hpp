@@ -19,7 +19,6 @@
 // Deterministic: the draws come from a SplitMix64 generator seeded by reset(); equal inputs give
 // equal trees and goals, bit for bit. Allocated at construction; on_scan() and on_goal_result()
 // do not allocate.
-#include <array>
 #include <cstdint>
 #include <span>
 #include <vector>
@@ -146,11 +145,6 @@ class SrtExplorer {
   int node_scans_ = 0;
   int failures_ = 0;  // goals not reached in a row
   static constexpr int kMaxFailures = 4;
-  // Candidates not reached, the newest kFailedTargets (a ring: fixed size, no allocation).
-  static constexpr int kFailedTargets = 64;
-  std::array<Vec2, kFailedTargets> failed_{};
-  int n_failed_ = 0;
-  bool near_failed(const Vec2& q) const;
   bool complete_ = false, tree_full_ = false;
   PlanStats stats_;
   std::uint64_t plans_ = 0;

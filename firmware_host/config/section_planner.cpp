@@ -30,7 +30,6 @@ void read_section(TableReader& t, core::PlannerParams& p) {
   t.get("lsr_bins", p.lsr_bins, 8, 3600);
   t.get("step_fraction", p.step_fraction, 0.05, 1.0);
   t.get("min_step_m", p.min_step_m, 0.0, 30.0);
-  t.get("failed_target_radius_m", p.failed_target_radius_m, 0.0, 10.0);
   t.get("max_failed_draws", p.max_failed_draws, 1, 100000);
   t.get("free_arc_bias", p.free_arc_bias, 0.0, 1.0);
   t.get("min_free_arc_rad", p.min_free_arc_rad, 0.0, 6.3);
