@@ -122,7 +122,12 @@ TEST_CASE("splamd --sim: laser hardware trouble: reset and resumed after one, th
     const nlohmann::json s = summary(d / "three");
     CHECK(s["ended_by"] == "the laser keeps reporting hardware trouble");
     const nlohmann::json r = nlohmann::json::parse(slurp(d / "three" / "sim_robot.json"));
-    CHECK(r["shutdown_s"].get<double>() == Approx(60.0).margin(0.1));
+    INFO(r.dump());
+    // Stopped at once: at rest within the braking time (and 0.2 s) of the third report, then the
+    // motors off. (The process's own exit waits on the laser's reply to its last command: not timed.)
+    CHECK(r["last_motion_s"].get<double>() <= 60.0 + kBrakeFromTopSpeed_s + 0.2);
+    CHECK(r["motors_off_s"].get<double>() >= 60.0);
+    CHECK(r["motors_off_s"].get<double>() <= 60.0 + kBrakeFromTopSpeed_s + 0.5);
     CHECK_FALSE(r["motors_enabled_at_end"].get<bool>());
     CHECK(r["v_mmps_at_end"].get<double>() == 0.0);
   }
