@@ -52,6 +52,34 @@ void drive_loop(Drive& d, F&& f) {
   }
 }
 
+// A ring of 2 m corridors round a 24 x 2 m block, driven once round and on to x = 6 with the
+// odometry 0.5 % long when driving east: the estimate drifts along the corridors, the loop closes
+// at the start. f(truth, result) after each scan.
+const char* kLongRing = R"({"format": "splam-world/1", "name": "long", "start": {"x": 1, "y": 1, "theta": 0},
+    "walls": [
+      {"type": "polyline", "points": [[0, 0], [28, 0], [28, 6], [0, 6]], "closed": true},
+      {"type": "polyline", "points": [[2, 2], [26, 2], [26, 4], [2, 4]], "closed": true}]})";
+
+template <typename F>
+bool drive_long_ring(Drive& d, F&& f) {
+  const Vec2 wps[] = {{27, 1}, {27, 5}, {1, 5}, {1, 1}, {6, 1}};
+  Pose2 truth{1, 1, 0}, odo{};
+  d.loc.reset(truth);
+  f(truth, d.step(truth, odo));
+  int wp = 0;
+  for (int k = 0; k < 3000 && wp < 5; ++k) {
+    const Vec2 dv = wps[wp] - truth.translation();
+    if (dv.norm() < 0.05) { ++wp; continue; }
+    const double turn = std::clamp(wrap_angle(std::atan2(dv.y(), dv.x()) - truth.th_rad), -0.3, 0.3);
+    const double fwd = std::abs(turn) > 0.25 ? 0.0 : std::min(0.1, dv.norm());
+    truth = truth * Pose2{fwd, 0.0, turn};
+    const bool east = std::cos(truth.th_rad) > 0.9;
+    odo = odo * Pose2{fwd * (east ? 1.005 : 1.0), 0.0, turn};
+    f(truth, d.step(truth, odo));
+  }
+  return wp == 5;
+}
+
 }  // namespace
 
 TEST_CASE("graph mapper: off, it keeps the estimates as they were and makes no node", "[core][localization]") {
@@ -111,16 +139,10 @@ TEST_CASE("graph mapper closes a loop: drift along a corridor too long to see it
   // is within the laser's 5.6 m, so the scans say nothing along the corridor and the estimate
   // follows the odometry, which runs 0.5 % long when driving east (and is exact otherwise). Back
   // at the start, the first walls mapped show the drift: the graph puts it back.
-  Drive d(R"({"format": "splam-world/1", "name": "long", "start": {"x": 1, "y": 1, "theta": 0},
-    "walls": [
-      {"type": "polyline", "points": [[0, 0], [28, 0], [28, 6], [0, 6]], "closed": true},
-      {"type": "polyline", "points": [[2, 2], [26, 2], [26, 4], [2, 4]], "closed": true}]})");
+  Drive d(kLongRing);
   GraphMapperParams p;
   p.enabled = true;
   GraphMapper g(p);
-  const Vec2 wps[] = {{27, 1}, {27, 5}, {1, 5}, {1, 1}, {6, 1}};
-  Pose2 truth{1, 1, 0}, odo{};
-  d.loc.reset(truth);
   std::vector<Pose2> online, truths;
   // How far the map's far wall (the block's east end, x = 26) lies from where it is.
   const auto far_wall_error_m = [&]() {
@@ -129,28 +151,14 @@ TEST_CASE("graph mapper closes a loop: drift along a corridor too long to see it
       if (d.loc.map().feature(s).alive) nearest = std::min(nearest, d.loc.map().closest(s, {26.0, 3.0}).distance_m);
     return nearest;
   };
-  double far_wall_before_m = -1.0;
-  const auto record = [&](const LocalizationResult& r) {
+  double far_wall_before_m = -1.0, worst_online_m = 0.0;
+  REQUIRE(drive_long_ring(d, [&](const Pose2& truth, const LocalizationResult& r) {
     const double far_wall_m = far_wall_error_m();
     if (g.after_scan(d.loc, r).optimized && far_wall_before_m < 0.0) far_wall_before_m = far_wall_m;
     online.push_back(r.T_map_base);
     truths.push_back(truth);
-  };
-  record(d.step(truth, odo));
-  int wp = 0;
-  double worst_online_m = 0.0;
-  for (int k = 0; k < 3000 && wp < 5; ++k) {
-    const Vec2 dv = wps[wp] - truth.translation();
-    if (dv.norm() < 0.05) { ++wp; continue; }
-    const double turn = std::clamp(wrap_angle(std::atan2(dv.y(), dv.x()) - truth.th_rad), -0.3, 0.3);
-    const double fwd = std::abs(turn) > 0.25 ? 0.0 : std::min(0.1, dv.norm());
-    truth = truth * Pose2{fwd, 0.0, turn};
-    const bool east = std::cos(truth.th_rad) > 0.9;
-    odo = odo * Pose2{fwd * (east ? 1.005 : 1.0), 0.0, turn};
-    record(d.step(truth, odo));
-    worst_online_m = std::max(worst_online_m, (online.back().translation() - truth.translation()).norm());
-  }
-  REQUIRE(wp == 5);
+    worst_online_m = std::max(worst_online_m, (r.T_map_base.translation() - truth.translation()).norm());
+  }));
   // The drift was there, and the loop closed.
   CHECK(worst_online_m > 0.05);
   CHECK(g.loop_edges() > 0);
@@ -173,33 +181,6 @@ TEST_CASE("graph mapper closes a loop: drift along a corridor too long to see it
 }
 
 namespace {
-
-// The long ring of the test above: the estimate drifts along the corridors, the loop closes at
-// the start. f(truth, result) after each scan.
-const char* kLongRing = R"({"format": "splam-world/1", "name": "long", "start": {"x": 1, "y": 1, "theta": 0},
-    "walls": [
-      {"type": "polyline", "points": [[0, 0], [28, 0], [28, 6], [0, 6]], "closed": true},
-      {"type": "polyline", "points": [[2, 2], [26, 2], [26, 4], [2, 4]], "closed": true}]})";
-
-template <typename F>
-bool drive_long_ring(Drive& d, F&& f) {
-  const Vec2 wps[] = {{27, 1}, {27, 5}, {1, 5}, {1, 1}, {6, 1}};
-  Pose2 truth{1, 1, 0}, odo{};
-  d.loc.reset(truth);
-  f(truth, d.step(truth, odo));
-  int wp = 0;
-  for (int k = 0; k < 3000 && wp < 5; ++k) {
-    const Vec2 dv = wps[wp] - truth.translation();
-    if (dv.norm() < 0.05) { ++wp; continue; }
-    const double turn = std::clamp(wrap_angle(std::atan2(dv.y(), dv.x()) - truth.th_rad), -0.3, 0.3);
-    const double fwd = std::abs(turn) > 0.25 ? 0.0 : std::min(0.1, dv.norm());
-    truth = truth * Pose2{fwd, 0.0, turn};
-    const bool east = std::cos(truth.th_rad) > 0.9;
-    odo = odo * Pose2{fwd * (east ? 1.005 : 1.0), 0.0, turn};
-    f(truth, d.step(truth, odo));
-  }
-  return wp == 5;
-}
 
 struct RingRun {
   std::vector<Pose2> online, truths, corrected, final_poses;

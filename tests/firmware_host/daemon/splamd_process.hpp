@@ -63,6 +63,16 @@ inline std::string slurp(const std::filesystem::path& p) {
   return ss.str();
 }
 
+/// splamd with `base` and then `extra` as arguments and `--out dir/out`; its output in dir/out.log.
+inline int run_with(const std::vector<std::string>& base, const std::vector<std::string>& extra,
+                    const std::filesystem::path& dir, const std::string& out) {
+  std::vector<std::string> a = base;
+  a.insert(a.end(), extra.begin(), extra.end());
+  a.push_back("--out");
+  a.push_back((dir / out).string());
+  return run(a, dir / (out + ".log"));
+}
+
 inline nlohmann::json summary(const std::filesystem::path& out) { return nlohmann::json::parse(slurp(out / "summary.json")); }
 
 /// trajectory.csv's estimate columns (t, est_x, est_y, est_th), as text.

@@ -64,12 +64,8 @@ TEST_CASE("splamd --sim: the run's outputs carry every key of the contract") {
 TEST_CASE("splamd --sim: the same seed gives the same trajectory.csv twice and at another speed") {
   const fs::path d = fresh_dir("determinism");
   const std::vector<std::string> base = {"--sim", "--seed", "3", "--duration", "12", "--quiet"};
-  auto with = [&](std::vector<std::string> extra, const std::string& out) {
-    std::vector<std::string> a = base;
-    a.insert(a.end(), extra.begin(), extra.end());
-    a.push_back("--out");
-    a.push_back((d / out).string());
-    return run(a, d / (out + ".log"));
+  auto with = [&](const std::vector<std::string>& extra, const std::string& out) {
+    return splam::test::run_with(base, extra, d, out);
   };
   REQUIRE(with({}, "a") == 0);
   REQUIRE(with({}, "b") == 0);

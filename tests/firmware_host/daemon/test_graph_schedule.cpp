@@ -91,12 +91,8 @@ TEST_CASE("splamd --sim: graph corrections land at a fixed scan, repeat at two s
   const std::string cfg = busy_graph_config(d);
   const fs::path rec = d / "run.splamrec";
   const std::vector<std::string> base = {"--sim", "--config", cfg, "--world", "corridors", "--seed", "3", "--duration", "20", "--quiet"};
-  auto with = [&](std::vector<std::string> extra, const std::string& out) {
-    std::vector<std::string> a = base;
-    a.insert(a.end(), extra.begin(), extra.end());
-    a.push_back("--out");
-    a.push_back((d / out).string());
-    return run(a, d / (out + ".log"));
+  auto with = [&](const std::vector<std::string>& extra, const std::string& out) {
+    return splam::test::run_with(base, extra, d, out);
   };
   REQUIRE(with({"--record", rec.string()}, "a") == 0);
   REQUIRE(with({"--speed", "4"}, "b") == 0);  // 20 s simulated in 5 s of wall time

@@ -90,6 +90,13 @@ struct Rig {
   bool connect() {
     return run_until([&] { return client.state() == arcos::ClientState::kActive && client.robot().motors_enabled; }, 3000);
   }
+  /// Connected, then driving ahead at 0.3 m/s until the odometry passes x_m.
+  bool connect_and_drive_to(double x_m) {
+    return connect() && run_until([&] {
+             client.set_velocity(0.3, 0.0, now);
+             return client.robot().odom.x_m > x_m;
+           }, 10000);
+  }
 };
 
 arcos::ArcosParams client_params() {
@@ -286,11 +293,7 @@ TEST_CASE("p3dx hil: a bumper hit stops the robot at once and is reported", "[hi
 
 TEST_CASE("p3dx hil: unplug and replug at the same path reconnects with continuous odometry", "[hil][p3dx]") {
   Rig rig({}, client_params());
-  REQUIRE(rig.connect());
-  REQUIRE(rig.run_until([&] {
-    rig.client.set_velocity(0.3, 0.0, rig.now);
-    return rig.client.robot().odom.x_m > 0.5;
-  }, 10000));
+  REQUIRE(rig.connect_and_drive_to(0.5));
   rig.client.set_velocity(0.0, 0.0, rig.now);
   rig.run_ms(1500);
   const core::Pose2 before = rig.client.robot().odom;
@@ -325,11 +328,7 @@ TEST_CASE("p3dx hil: unplug and replug at the same path reconnects with continuo
 
 TEST_CASE("p3dx hil: a cable pulled while driving: the robot's watchdog stops it, and the odometry counts the travel", "[hil][p3dx]") {
   Rig rig({}, client_params());
-  REQUIRE(rig.connect());
-  REQUIRE(rig.run_until([&] {
-    rig.client.set_velocity(0.3, 0.0, rig.now);
-    return rig.client.robot().odom.x_m > 0.5;
-  }, 10000));
+  REQUIRE(rig.connect_and_drive_to(0.5));
   const core::Pose2 emu_before = rig.emu.telemetry().odom_pose_mm;
   // Unplugged at speed: no more commands reach the robot; its own watchdog (2 s) stops it, and
   // its controller, still powered, keeps counting.
