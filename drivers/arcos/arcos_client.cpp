@@ -10,6 +10,10 @@ namespace splam::drivers::arcos {
 namespace {
 constexpr TimeNs kMs = 1'000'000;
 constexpr double kDegToRad = std::numbers::pi / 180.0;
+// The fastest a P3DX drives and turns (its firmware's top speeds: 1.5 m/s is beyond any of them,
+// as is 300 deg/s): the bound of a plausible odometry step whatever the command clamps say.
+constexpr double kFastestP3dx_mps = 1.5;
+constexpr double kFastestP3dxTurn_dps = 300.0;
 }  // namespace
 
 std::optional<std::string_view> p3dx_family_base(std::string_view subclass) {
@@ -428,6 +432,7 @@ void ArcosClient::on_packet(const Packet& p, TimeNs now_ns) {
 }
 
 void ArcosClient::on_sip(const Sip& s, TimeNs now_ns) {
+  const TimeNs prev_sip_ns = stats_.last_sip_ns;
   ++stats_.sips;
   stats_.last_sip_ns = now_ns;
   if (!have_first_sip_) {
@@ -456,9 +461,23 @@ void ArcosClient::on_sip(const Sip& s, TimeNs now_ns) {
       session_offset_ = robot_.odom * raw.inverse();
     }
   } else {
-    x_counts_ += delta15(last_x_raw_, s.xpos_raw);
-    y_counts_ += delta15(last_y_raw_, s.ypos_raw);
-    th_counts_ += delta_th(last_th_raw_, s.thpos_raw);
+    const std::int64_t dx = delta15(last_x_raw_, s.xpos_raw), dy = delta15(last_y_raw_, s.ypos_raw);
+    const std::int64_t dth = delta_th(last_th_raw_, s.thpos_raw);
+    // A SIP that passed its 16-bit checksum with a step the robot cannot have driven since the
+    // last one (a corruption the sum missed: two errors that cancel) is dropped and counted; the
+    // odometry and the robot's state stay as the last good SIP left them. Twice the fastest a
+    // P3DX drives or turns, over at least a SIP period, and a margin.
+    const double dt_s = std::max(static_cast<double>(now_ns - prev_sip_ns) * 1e-9, 0.1);
+    const double step_m = std::hypot(static_cast<double>(dx), static_cast<double>(dy)) * factors_.dist_conv_mm * 1e-3;
+    const double turn_rad = std::abs(static_cast<double>(dth) * factors_.angle_conv_rad);
+    if (step_m > 2.0 * std::max(params_.max_vel_mps, kFastestP3dx_mps) * dt_s + 0.05 ||
+        turn_rad > 2.0 * std::max(params_.max_rotvel_dps, kFastestP3dxTurn_dps) * kDegToRad * dt_s + 0.1) {
+      ++stats_.implausible_sips;
+      return;
+    }
+    x_counts_ += dx;
+    y_counts_ += dy;
+    th_counts_ += dth;
   }
   last_x_raw_ = s.xpos_raw;
   last_y_raw_ = s.ypos_raw;

@@ -92,6 +92,7 @@ struct RobotState {
 
 struct ClientStats {
   std::uint64_t sips = 0, bad_checksums = 0, junk_bytes = 0;
+  std::uint64_t implausible_sips = 0;  // good checksum, but a step the robot cannot have driven: dropped
   std::uint64_t bytes_tx = 0, frames_tx = 0, pulses_tx = 0, commands_tx = 0;
   std::uint64_t handshake_restarts = 0, link_losses = 0, reconnects = 0, port_open_failures = 0;
   TimeNs last_sip_ns = 0;

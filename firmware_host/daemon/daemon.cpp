@@ -220,6 +220,7 @@ class Daemon {
   std::atomic<std::uint64_t> scans_in_{0};  // scans the scip thread read
   // The drivers' link counters (each written by its own thread, read for the summary).
   std::atomic<std::uint64_t> arcos_bad_checksums_{0}, arcos_junk_bytes_{0}, arcos_link_losses_{0}, arcos_reconnects_{0};
+  std::atomic<std::uint64_t> arcos_implausible_sips_{0};
   std::atomic<std::uint64_t> scip_bad_frames_{0}, scip_disconnects_{0}, scip_reconnects_{0}, scip_recoveries_{0};
   std::atomic<bool> low_battery_return_{false};
   std::atomic<bool> device_fault_{false};  // a fault a restart cannot cure: exit kExitDevice
@@ -451,6 +452,7 @@ void Daemon::arcos_thread() {
     arcos_junk_bytes_.store(cs.junk_bytes, std::memory_order_relaxed);
     arcos_link_losses_.store(cs.link_losses, std::memory_order_relaxed);
     arcos_reconnects_.store(cs.reconnects, std::memory_order_relaxed);
+    arcos_implausible_sips_.store(cs.implausible_sips, std::memory_order_relaxed);
     if (counting) allocations_.fetch_add(rt::thread_allocations() - a0, std::memory_order_relaxed);
     counting = client.state() == drivers::arcos::ClientState::kActive;
     while (next <= now) next += kArcosPeriodNs;
@@ -1423,7 +1425,8 @@ void Daemon::write_outputs(bool final_pass) {
   sm.extra["odometry_wait_ms"] = {{"p50", pw.p50}, {"p99", pw.p99}, {"max", pw.max}};
   sm.extra["dropped_scans"] = dropped_scans_.load() + scan_ring_.dropped();
   sm.extra["links"] = {{"arcos", {{"bad_checksums", arcos_bad_checksums_.load()}, {"junk_bytes", arcos_junk_bytes_.load()},
-                                  {"link_losses", arcos_link_losses_.load()}, {"reconnects", arcos_reconnects_.load()}}},
+                                  {"link_losses", arcos_link_losses_.load()}, {"reconnects", arcos_reconnects_.load()},
+                                  {"implausible_sips", arcos_implausible_sips_.load()}}},
                        {"scip", {{"bad_frames", scip_bad_frames_.load()}, {"disconnects", scip_disconnects_.load()},
                                  {"reconnects", scip_reconnects_.load()}, {"recoveries", scip_recoveries_.load()}}}};
   if (devices_ && final_pass) {

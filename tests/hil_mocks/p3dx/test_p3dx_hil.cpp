@@ -12,6 +12,7 @@
 #include <cmath>
 #include <filesystem>
 #include <functional>
+#include <span>
 #include <string>
 #include <thread>
 
@@ -362,6 +363,54 @@ TEST_CASE("p3dx hil: a cable pulled while driving: the robot's watchdog stops it
   const double client_m = rig.client.robot().odom.x_m;
   const double emu_m = rig.emu.telemetry().odom_pose_mm.x_m * 1e-3;
   CHECK(client_m == Approx(emu_m).margin(0.002));
+}
+
+TEST_CASE("p3dx hil: a SIP with a good checksum but a step the robot cannot drive is dropped and counted", "[hil][p3dx]") {
+  Rig rig({}, client_params());
+  REQUIRE(rig.connect_and_drive_to(0.5));
+  const double x_before = rig.client.robot().odom.x_m;
+  const std::uint64_t sips_before = rig.client.stats().sips;
+  // The robot's next SIP with its position moved 2 m along x and its checksum made good again:
+  // what two errors that cancel in the 16-bit sum would deliver.
+  std::vector<std::uint8_t> out, forged;
+  arcos::PacketParser parser;
+  for (int i = 0; i < 30 && forged.empty(); ++i) {
+    rig.now += 10 * kMs;
+    rig.emu.step(rig.now);
+    out.clear();
+    rig.emu.take_output(out);
+    std::span<const std::uint8_t> in(out);
+    arcos::Packet p;
+    while (!in.empty()) {
+      bool got = false;
+      const std::size_t used = parser.feed(in, p, got);
+      in = in.subspan(used);
+      if (got && (p.type == arcos::kTypeSipMoving || p.type == arcos::kTypeSipStopped)) {
+        auto d = p.data;
+        const int x = (d[0] | (d[1] << 8)) + 2000;  // 2000 counts: a metre or more
+        d[0] = static_cast<std::uint8_t>(x & 0xFF);
+        d[1] = static_cast<std::uint8_t>((x >> 8) & 0x7F);
+        arcos::Frame f;
+        REQUIRE(arcos::encode_raw(p.type, {d.data(), p.size}, f) == arcos::EncodeStatus::kOk);
+        forged.insert(forged.end(), f.view().begin(), f.view().end());
+        break;
+      }
+      if (!got && used == 0) break;
+    }
+  }
+  REQUIRE_FALSE(forged.empty());
+  REQUIRE(::write(rig.server.master_fd(), forged.data(), forged.size()) == static_cast<ssize_t>(forged.size()));
+  wait_readable(rig.client.port_fd(), 100);
+  rig.client.step(rig.now);
+  CHECK(rig.client.stats().sips == sips_before + 1);
+  CHECK(rig.client.stats().implausible_sips == 1);
+  CHECK(rig.client.stats().bad_checksums == 0);  // it passed its checksum
+  CHECK(std::abs(rig.client.robot().odom.x_m - x_before) < 0.1);
+  // The good SIPs after it go on from the last good one, not from the forged position.
+  rig.run_ms(500);
+  CHECK(rig.client.stats().implausible_sips == 1);
+  CHECK(rig.client.robot().odom.x_m - x_before < 0.4);
+  CHECK(rig.client.robot().odom.x_m > x_before);
 }
 
 TEST_CASE("p3dx hil: silent link (no SIPs) is detected within 500 ms", "[hil][p3dx]") {
