@@ -170,6 +170,10 @@ class Daemon {
 
   // Helpers.
   Pose2 odom_at(TimeNs t_ns) const;
+  /// The k-th newest SIP in the localization thread's odometry history (0: the newest; k < odom_count_).
+  const OdomMsg& odom_back(std::size_t k = 0) const {
+    return odom_hist_[(odom_head_ + odom_hist_.size() - 1 - k) % odom_hist_.size()];
+  }
   void take_odometry();  // the localization thread's: the SIPs arcos pushed into its history
   void drain_io();
   void write_outputs(bool final_pass);
@@ -218,10 +222,9 @@ class Daemon {
   std::atomic<TimeNs> last_scan_ns_{0};
   std::atomic<std::uint64_t> stale_commands_{0}, dropped_scans_{0}, odom_extrapolated_{0};
   std::atomic<std::uint64_t> scans_in_{0};  // scans the scip thread read
-  // The drivers' link counters (each written by its own thread, read for the summary).
-  std::atomic<std::uint64_t> arcos_bad_checksums_{0}, arcos_junk_bytes_{0}, arcos_link_losses_{0}, arcos_reconnects_{0};
-  std::atomic<std::uint64_t> arcos_implausible_sips_{0};
-  std::atomic<std::uint64_t> scip_bad_frames_{0}, scip_disconnects_{0}, scip_reconnects_{0}, scip_recoveries_{0};
+  // The drivers' link counters, each written by its own thread every cycle (for the summary).
+  rt::Mailbox<drivers::arcos::ClientStats> arcos_stats_box_;
+  rt::Mailbox<drivers::scip::UrgCounters> scip_stats_box_;
   std::atomic<bool> low_battery_return_{false};
   std::atomic<bool> device_fault_{false};  // a fault a restart cannot cure: exit kExitDevice
   std::atomic<std::uint64_t> control_deadline_misses_{0}, localization_deadline_misses_{0};
@@ -447,12 +450,7 @@ void Daemon::arcos_thread() {
     if (ev & drivers::arcos::kEventStall) event("p3dx: wheel stall");
     if (ev & drivers::arcos::kEventCmdTimeout) event("p3dx: command timed out, stopped");
     if (ev & drivers::arcos::kEventOdomGap) event("p3dx: odometry gap (new session)");
-    const drivers::arcos::ClientStats& cs = client.stats();
-    arcos_bad_checksums_.store(cs.bad_checksums, std::memory_order_relaxed);
-    arcos_junk_bytes_.store(cs.junk_bytes, std::memory_order_relaxed);
-    arcos_link_losses_.store(cs.link_losses, std::memory_order_relaxed);
-    arcos_reconnects_.store(cs.reconnects, std::memory_order_relaxed);
-    arcos_implausible_sips_.store(cs.implausible_sips, std::memory_order_relaxed);
+    arcos_stats_box_.write(client.stats());
     if (counting) allocations_.fetch_add(rt::thread_allocations() - a0, std::memory_order_relaxed);
     counting = client.state() == drivers::arcos::ClientState::kActive;
     while (next <= now) next += kArcosPeriodNs;
@@ -503,10 +501,7 @@ void Daemon::scip_thread() {
     const std::uint64_t a0 = rt::thread_allocations();
     const drivers::scip::ReadResult r = client.read(&msg->scan, 100);
     const drivers::scip::UrgCounters& cn = client.counters();
-    scip_bad_frames_.store(cn.bad_frames, std::memory_order_relaxed);
-    scip_disconnects_.store(cn.disconnects, std::memory_order_relaxed);
-    scip_reconnects_.store(cn.reconnects, std::memory_order_relaxed);
-    scip_recoveries_.store(cn.recoveries, std::memory_order_relaxed);
+    scip_stats_box_.write(cn);
     if (cn.hardware_troubles != troubles_seen) {
       troubles_seen = cn.hardware_troubles;
       const TimeNs now = domain_->now_ns();
@@ -567,31 +562,28 @@ void Daemon::scip_thread() {
 
 Pose2 Daemon::odom_at(TimeNs t) const {
   if (odom_count_ == 0) return {};
-  auto at = [&](std::size_t k) -> const OdomMsg& {  // k-th newest, 0 = newest
-    return odom_hist_[(odom_head_ + odom_hist_.size() - 1 - k) % odom_hist_.size()];
-  };
-  const OdomMsg& newest = at(0);
+  const OdomMsg& newest = odom_back(0);
   if (t >= newest.stamp_ns) {
     const double dt = std::min(static_cast<double>(t - newest.stamp_ns) * 1e-9, kOdomExtrapolateMax_s);
     const double ds = newest.v_mps * dt, dth = newest.w_radps * dt;
     return newest.odom * Pose2{ds * std::cos(0.5 * dth), ds * std::sin(0.5 * dth), dth};
   }
   for (std::size_t k = 1; k < odom_count_; ++k) {
-    const OdomMsg& a = at(k);
+    const OdomMsg& a = odom_back(k);
     if (a.stamp_ns <= t) {
-      const OdomMsg& b = at(k - 1);
+      const OdomMsg& b = odom_back(k - 1);
       const double f = static_cast<double>(t - a.stamp_ns) / static_cast<double>(std::max<TimeNs>(1, b.stamp_ns - a.stamp_ns));
       return core::interpolate(a.odom, b.odom, f);
     }
   }
-  return at(odom_count_ - 1).odom;
+  return odom_back(odom_count_ - 1).odom;
 }
 
 void Daemon::take_odometry() {
   OdomMsg o;
   while (odom_ring_.try_pop(o)) {
     if (odom_count_ > 0 && have_odom_used_) {
-      const OdomMsg& newest = odom_hist_[(odom_head_ + odom_hist_.size() - 1) % odom_hist_.size()];
+      const OdomMsg& newest = odom_back();
       if (o.stamp_ns - newest.stamp_ns > kOdomGapNs) {
         // SIPs again after a lost link: the scans have followed the robot meanwhile (on held
         // odometry), so its travel in the gap is in the estimate already; the odometry goes on
@@ -641,7 +633,7 @@ void Daemon::localization_thread() {
     // accelerates cost 0.3 deg per turn, kept in the map (bounded: a silent robot is not waited on).
     const TimeNs wait_from = domain_->now_ns();
     const TimeNs give_up = wait_from + kOdomWaitMaxNs;
-    auto newest_odom = [&] { return odom_hist_[(odom_head_ + odom_hist_.size() - 1) % odom_hist_.size()].stamp_ns; };
+    auto newest_odom = [&] { return odom_back().stamp_ns; };
     // ... while SIPs come: a silent link is not waited on at every scan (the scans would fall behind).
     const bool sips_coming = t_last - newest_odom() < kOdomWaitMaxNs + 150 * rt::kNsPerMs;
     while (sips_coming && newest_odom() < t_last && domain_->now_ns() < give_up && !shutting_down()) {
@@ -933,8 +925,7 @@ void Daemon::planner_thread() {
       }
       if (graph_->wants_optimization() && graph_->begin_optimization()) {
         graph_begun_scan_ = plan_scan_index_;
-        const std::uint64_t fixed = plan_scan_index_ + static_cast<std::uint64_t>(cfg_.graph.apply_after_scans);
-        graph_apply_at_ = fixed;
+        graph_apply_at_ = plan_scan_index_ + static_cast<std::uint64_t>(cfg_.graph.apply_after_scans);
         if (feeder_) {
           const std::uint64_t noted = feeder_->graph_applied_at(plan_scan_index_);
           if (noted != ReplayFeeder::kNotNoted) graph_apply_at_ = noted;
@@ -1380,8 +1371,8 @@ void Daemon::write_outputs(bool final_pass) {
   if (lat.size() >= 2 * kTenMinutes) {
     std::vector<double> first(lat.begin(), lat.begin() + kTenMinutes), last(lat.end() - kTenMinutes, lat.end());
     const io::Percentiles pf = io::percentiles(first), pl = io::percentiles(last);
-    sm.extra["latency_us_first_10min"] = {{"p50", pf.p50}, {"p99", pf.p99}, {"max", pf.max}};
-    sm.extra["latency_us_last_10min"] = {{"p50", pl.p50}, {"p99", pl.p99}, {"max", pl.max}};
+    sm.extra["latency_us_first_10min"] = io::percentiles_json(pf);
+    sm.extra["latency_us_last_10min"] = io::percentiles_json(pl);
   }
   sm.latency_us = io::percentiles(lat);
   nlohmann::json rss = nlohmann::json::array();
@@ -1393,7 +1384,7 @@ void Daemon::write_outputs(bool final_pass) {
   const std::size_t ne = std::min(n_e2e_.load(), latency_e2e_us_.size());
   e2e.assign(latency_e2e_us_.begin(), latency_e2e_us_.begin() + static_cast<std::ptrdiff_t>(ne));
   const io::Percentiles pe = io::percentiles(e2e);
-  sm.extra["latency_e2e_us"] = {{"p50", pe.p50}, {"p99", pe.p99}, {"max", pe.max}};
+  sm.extra["latency_e2e_us"] = io::percentiles_json(pe);
   double distance = 0.0;
   for (std::size_t i = 1; i < rows_.size(); ++i) distance += (rows_[i].est.translation() - rows_[i - 1].est.translation()).norm();
   sm.distance_m = sim ? devices_->distance_m() : distance;
@@ -1422,13 +1413,17 @@ void Daemon::write_outputs(bool final_pass) {
   std::vector<double> waits;
   for (const TrajMsg& t : traj_) waits.push_back(t.odom_wait_ms);
   const io::Percentiles pw = io::percentiles(waits);
-  sm.extra["odometry_wait_ms"] = {{"p50", pw.p50}, {"p99", pw.p99}, {"max", pw.max}};
+  sm.extra["odometry_wait_ms"] = io::percentiles_json(pw);
   sm.extra["dropped_scans"] = dropped_scans_.load() + scan_ring_.dropped();
-  sm.extra["links"] = {{"arcos", {{"bad_checksums", arcos_bad_checksums_.load()}, {"junk_bytes", arcos_junk_bytes_.load()},
-                                  {"link_losses", arcos_link_losses_.load()}, {"reconnects", arcos_reconnects_.load()},
-                                  {"implausible_sips", arcos_implausible_sips_.load()}}},
-                       {"scip", {{"bad_frames", scip_bad_frames_.load()}, {"disconnects", scip_disconnects_.load()},
-                                 {"reconnects", scip_reconnects_.load()}, {"recoveries", scip_recoveries_.load()}}}};
+  drivers::arcos::ClientStats as;
+  drivers::scip::UrgCounters us;
+  (void)arcos_stats_box_.read_latest(as);
+  (void)scip_stats_box_.read_latest(us);
+  sm.extra["links"] = {{"arcos", {{"bad_checksums", as.bad_checksums}, {"junk_bytes", as.junk_bytes},
+                                  {"link_losses", as.link_losses}, {"reconnects", as.reconnects},
+                                  {"implausible_sips", as.implausible_sips}}},
+                       {"scip", {{"bad_frames", us.bad_frames}, {"disconnects", us.disconnects},
+                                 {"reconnects", us.reconnects}, {"recoveries", us.recoveries}}}};
   if (devices_ && final_pass) {
     // What the simulated links did ([sim.faults.*]); read once the devices thread has ended.
     const auto link = [](const hil::sim::LinkFaults& f) {
@@ -1438,7 +1433,7 @@ void Daemon::write_outputs(bool final_pass) {
       };
       return nlohmann::json{{"to_host", dir(f.to_host)}, {"from_host", dir(f.from_host)}, {"outages", f.outages}};
     };
-    sm.extra["faults_injected"] = {{"arcos", link(devices_->arcos_faults())}, {"scip", link(devices_->scip_faults())}};
+    sm.extra["faults_injected"] = {{"arcos", link(devices_->link_faults(0))}, {"scip", link(devices_->link_faults(1))}};
     nlohmann::json outs = nlohmann::json::array();
     const auto s_of = [&](TimeNs t) { return t < 0 ? -1.0 : static_cast<double>(t - t0_ns_) * 1e-9; };
     for (const hil::sim::OutageRecord& o : devices_->outages())
@@ -1574,10 +1569,10 @@ int Daemon::prepare() {
     dc.subclass = cfg_.sim.robot_subclass;
     dc.urg_timer_start_ms = opt_.urg_timer_start_ms;
     dc.events = opt_.sim_events;
+    for (double t : cfg_.sim.urg_hardware_trouble_s) dc.events.push_back({t, hil::sim::SimEvent::Kind::kLaserTrouble, 0.0});
     dc.kidnap_at_s = opt_.kidnap_at_s;
     dc.arcos_faults = cfg_.sim.arcos_faults;
     dc.scip_faults = cfg_.sim.scip_faults;
-    dc.urg_hardware_trouble_s = cfg_.sim.urg_hardware_trouble_s;
     devices_ = std::make_unique<hil::sim::SimDevices>(*world_, dc, *domain_);
     if (!devices_->open(&err)) {
       std::fprintf(stderr, "splamd: the simulated robot: %s\n", err.c_str());

@@ -334,6 +334,8 @@ void set_no_kidnaps(nlohmann::json& extra) {
   extra["false_kidnap_detections"] = 0;
 }
 
+nlohmann::json percentiles_json(const Percentiles& p) { return {{"p50", p.p50}, {"p99", p.p99}, {"max", p.max}}; }
+
 nlohmann::json summary_json(const RunSummary& s) {
   nlohmann::json j = s.extra.is_object() ? s.extra : nlohmann::json::object();
   j["mode"] = s.mode;
@@ -344,7 +346,7 @@ nlohmann::json summary_json(const RunSummary& s) {
   j["wall_s"] = s.wall_s;
   j["features"] = s.features;
   j["srt_nodes"] = s.srt_nodes;
-  j["latency_us"] = {{"p50", s.latency_us.p50}, {"p99", s.latency_us.p99}, {"max", s.latency_us.max}};
+  j["latency_us"] = percentiles_json(s.latency_us);
   j["allocations_after_init"] = s.allocations_after_init;
   return j;
 }

@@ -77,6 +77,8 @@ struct Percentiles {
 };
 /// Nearest-rank percentiles (the values are sorted in place).
 Percentiles percentiles(std::vector<double>& values);
+/// As summary.json writes them: {"p50": .., "p99": .., "max": ..}.
+nlohmann::json percentiles_json(const Percentiles& p);
 
 struct RunSummary {
   std::string mode;   // "sim", "live", "replay", "offline"

@@ -120,7 +120,6 @@ bool SimDevices::update_link(int dev, rt::TimeNs t_ns) {
     unplugged_[dev] = true;
     const p3dx::P3dxTelemetry tel = robot_.telemetry();
     std::lock_guard<std::mutex> lk(mu_);
-    ++outages_[dev];
     OutageRecord o;
     o.device = dev;
     o.down_ns = t_ns;
@@ -158,14 +157,11 @@ void SimDevices::step_to(rt::TimeNs t_ns) {
     const SimEvent& e = config_.events[i];
     if (event_done_[i] || t_ns - t0_ns_ < static_cast<rt::TimeNs>(e.t_s * 1e9)) continue;
     event_done_[i] = true;
-    if (e.kind == SimEvent::Kind::kBatteryVolts) robot_.set_battery_v(e.value);
-    else robot_.press_motors_button();
-  }
-  trouble_done_.resize(config_.urg_hardware_trouble_s.size(), false);
-  for (std::size_t i = 0; i < config_.urg_hardware_trouble_s.size(); ++i) {
-    if (trouble_done_[i] || t_ns - t0_ns_ < static_cast<rt::TimeNs>(config_.urg_hardware_trouble_s[i] * 1e9)) continue;
-    trouble_done_[i] = true;
-    laser_.inject_hardware_trouble(50, true);  // a transient fault: the client's reset clears it
+    switch (e.kind) {
+      case SimEvent::Kind::kBatteryVolts: robot_.set_battery_v(e.value); break;
+      case SimEvent::Kind::kMotorsButton: robot_.press_motors_button(); break;
+      case SimEvent::Kind::kLaserTrouble: laser_.inject_hardware_trouble(50, true); break;  // a reset clears it
+    }
   }
   kidnap_done_.resize(config_.kidnap_at_s.size(), false);
   for (std::size_t k = 0; k < config_.kidnap_at_s.size(); ++k) {
@@ -359,14 +355,11 @@ SimDevices::CommandLog SimDevices::command_log() const {
   return log_;
 }
 
-LinkFaults SimDevices::arcos_faults() const {
+LinkFaults SimDevices::link_faults(int device) const {
   std::lock_guard<std::mutex> lk(mu_);
-  return {to_host_[0].counts(), from_host_[0].counts(), outages_[0]};
-}
-
-LinkFaults SimDevices::scip_faults() const {
-  std::lock_guard<std::mutex> lk(mu_);
-  return {to_host_[1].counts(), from_host_[1].counts(), outages_[1]};
+  LinkFaults f{to_host_[device].counts(), from_host_[device].counts(), 0};
+  for (const OutageRecord& o : outage_log_) f.outages += o.device == device;
+  return f;
 }
 
 std::vector<OutageRecord> SimDevices::outages() const {

@@ -28,9 +28,10 @@
 namespace splam::hil::sim {
 
 /// Something that happens to the simulated robot at a simulated time (tests of the daemon's
-/// reactions): its battery runs down, someone presses its motors button.
+/// reactions): its battery runs down, someone presses its motors button, the laser reports
+/// hardware trouble (status 50, which the client's reset clears).
 struct SimEvent {
-  enum class Kind : std::uint8_t { kBatteryVolts, kMotorsButton };
+  enum class Kind : std::uint8_t { kBatteryVolts, kMotorsButton, kLaserTrouble };
   double t_s = 0.0;  // from the start of the run
   Kind kind = Kind::kBatteryVolts;
   double value = 0.0;
@@ -52,7 +53,6 @@ struct SimDevicesConfig {
   double kidnap_clearance_m = 0.5;       // ... onto a covered reachable cell this clear of the walls
   // Byte faults and pulled cables on each link, both directions ([sim.faults.arcos], [sim.faults.scip]).
   faults::FaultParams arcos_faults, scip_faults;
-  std::vector<double> urg_hardware_trouble_s;  // the URG reports status 50 at these times
 };
 
 /// A pulled cable and what the robot did meanwhile (the reliability scenarios' measure).
@@ -126,9 +126,8 @@ class SimDevices {
   CommandLog command_log() const;
   /// The kidnaps done so far, in time order.
   std::vector<KidnapRecord> kidnaps() const;
-  /// The faults injected so far on the P3DX's link and the URG's.
-  LinkFaults arcos_faults() const;
-  LinkFaults scip_faults() const;
+  /// The faults injected so far on a device's link (0 the P3DX's, 1 the URG's).
+  LinkFaults link_faults(int device) const;
   std::vector<OutageRecord> outages() const;
 
  private:
@@ -152,7 +151,6 @@ class SimDevices {
   // Per device (0 the P3DX, 1 the URG): the faults toward the host and from it, the cable's state.
   faults::FaultInjector to_host_[2], from_host_[2];
   bool unplugged_[2] = {false, false};
-  int outages_[2] = {0, 0};
   rt::TimeNs last_to_host_ns_[2] = {-1, -1};
   std::vector<OutageRecord> outage_log_;
   std::vector<std::uint8_t> faulted_;
@@ -170,7 +168,6 @@ class SimDevices {
   rt::TimeNs robot_now_ns_ = 0;
   std::vector<bool> event_done_;
   std::vector<bool> kidnap_done_;
-  std::vector<bool> trouble_done_;
   std::vector<std::uint8_t> out_buf_;
 
   mutable std::mutex mu_;  // the truth below
