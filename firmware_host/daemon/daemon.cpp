@@ -207,6 +207,10 @@ class Daemon {
   rt::SpscRing<CommandMsg, 32> cmd_ring_;
   rt::SpscRing<GoalResultMsg, 16> result_ring_;
   rt::Mailbox<PlannerMsg> planner_box_;
+  rt::Mailbox<ControlPoseMsg> control_pose_box_;
+  // Under --sim: the control pose's error against the truth, sampled by the io thread.
+  std::vector<double> control_pose_err_m_;
+  std::uint64_t control_pose_seen_ = 0;
   rt::SpscRing<TrajMsg, 1024> traj_ring_;
   rt::MpscRing<EventMsg> event_ring_{1024};
   rt::SpscRing<ByteChunk, 2048> arcos_rec_ring_, scip_rec_ring_;
@@ -674,6 +678,7 @@ void Daemon::localization_thread() {
     pose.points = 0;  // its obstacles went to the controller when it arrived
     pose.T_map_base = est;
     pose.odom_at_stamp = odom0;
+    pose.odom_offset = odom_gap_offset_;
     pose.quality = r.quality;
     (void)pose_ring_.try_push(pose);
     domain_->post(kEvPose);
@@ -729,7 +734,7 @@ void Daemon::control_thread() {
   std::uint32_t nl = 0;
   PoseMsg p;
   bool have_pose = false;
-  Pose2 est, odom_at_est;
+  Pose2 est, odom_at_est, odom_offset_at_est;
   TimeNs est_stamp = 0;
   double quality = 0.0;
   std::uint64_t seen_pose = 0;
@@ -770,7 +775,8 @@ void Daemon::control_thread() {
       }
       if (goal.has_home) ctl.set_recovery_target(Vec2(goal.home_x, goal.home_y), goal.home_safe);
       core::ControlInput in;
-      in.T_map_base = est * core::between(odom_at_est, robot.odom);
+      in.T_map_base = est * core::between(odom_at_est, odom_offset_at_est * robot.odom);
+      control_pose_box_.write(ControlPoseMsg{now, in.T_map_base});
       in.pose_stamp_ns = est_stamp;
       in.quality = quality;
       in.now_ns = now;
@@ -806,11 +812,19 @@ void Daemon::control_thread() {
           const bool reached = cmd.state == core::ControllerState::kArrived;
           if (!reached) {
             ctl.cancel();
-            event("goal %u (%s to %.2f,%.2f) given up: %s", goal_seen,
+            const core::PathClearance& cl = ctl.last_clearance();
+            const bool blocked = cmd.state != core::ControllerState::kGaveUp && blocked_s > kBlockedGiveUp_s;
+            event("goal %u (%s to %.2f,%.2f) given up at %.2f,%.2f: %s", goal_seen,
                   goal.goal_kind == static_cast<std::uint8_t>(core::MotionGoal::Kind::kTurn) ? "turn" : "segment", goal.to_x, goal.to_y,
+                  in.T_map_base.x_m, in.T_map_base.y_m,
                   cmd.state == core::ControllerState::kGaveUp ? "the controller's recovery gave up (poses of low quality)"
-                  : blocked_s > kBlockedGiveUp_s              ? "blocked by the safety checks"
+                  : blocked                                   ? "blocked by the safety checks"
                                                               : "over its time budget");
+            // What blocked it, in the robot's frame: where a user looks first.
+            if (blocked)
+              event("goal %u blocked by a %s return at %.2f,%.2f (base frame), %.2f m of free travel%s", goal_seen,
+                    cl.from_sonar ? "sonar" : "laser", cl.p_base_nearest.x(), cl.p_base_nearest.y(), cl.free_m,
+                    cl.contact ? ", touching" : "");
           }
           goal_active = false;
           (void)result_ring_.try_push(GoalResultMsg{goal_seen, reached, in.T_map_base});
@@ -836,6 +850,7 @@ void Daemon::control_thread() {
         have_pose = true;
         est = p.T_map_base;
         odom_at_est = p.odom_at_stamp;
+        odom_offset_at_est = p.odom_offset;
         est_stamp = p.stamp_ns;
         quality = p.quality;
       }
@@ -1192,6 +1207,9 @@ void Daemon::supervisor_thread() {
 void Daemon::drain_io() {
   TrajMsg tm;
   while (traj_ring_.try_pop(tm)) traj_.push_back(tm);
+  ControlPoseMsg cp;
+  if (devices_ != nullptr && control_pose_box_.read_if_newer(cp, control_pose_seen_))
+    control_pose_err_m_.push_back((cp.T_map_base.translation() - devices_->true_pose_at(cp.stamp_ns).translation()).norm());
   EventMsg em;
   while (event_ring_.try_pop(em)) {
     const double t_s = static_cast<double>(em.t_ns - t0_ns_) * 1e-9;
@@ -1396,6 +1414,10 @@ void Daemon::write_outputs(bool final_pass) {
     sm.extra["max_pos_err_m"] = max_pos;
     sm.extra["max_heading_err_deg"] = max_head * 180.0 / std::numbers::pi;
     sm.extra["collisions"] = devices_->collisions();
+    // The pose the controller steered by (the estimate dead-reckoned to the control step).
+    std::vector<double> ce = control_pose_err_m_;
+    const io::Percentiles pc = io::percentiles(ce);
+    sm.extra["control_pose_error_m"] = io::percentiles_json(pc);
     sm.extra["time_to_95_s"] = devices_->time_to_95_s();
     sm.extra["path_to_95_m"] = devices_->path_to_95_m();
     sm.extra["seed"] = opt_.seed;

@@ -73,11 +73,21 @@ struct PoseMsg {
   TimeNs stamp_ns = 0;          // the scan's (beam 0)
   core::Pose2 T_map_base;
   core::Pose2 odom_at_stamp;    // odometry at the same time (dead reckoning from here)
+  // Maps the ARCOS thread's odometry (RobotMsg::odom) into odom_at_stamp's frame: after a lost
+  // link the localizer takes the odometry up where it last used it, and dead reckoning from this
+  // pose must use the same frame.
+  core::Pose2 odom_offset;
   double quality = 0.0;
   TimeNs arrival_mono_ns = 0;
   std::uint64_t scan_index = 0;
   std::uint32_t points = 0;
   std::array<float, 2 * core::kMaxBeams> laser_base_xy{};  // returns in the base frame
+};
+
+/// The pose the controller acted on at its last step (control -> io, status, a bridge).
+struct ControlPoseMsg {
+  TimeNs stamp_ns = 0;  // the control step's time
+  core::Pose2 T_map_base;
 };
 
 struct CommandMsg {

@@ -83,6 +83,10 @@ TEST_CASE("splamd --sim: the P3DX's cable pulled for 5 s: its watchdog stops it,
   CHECK(s["collisions"].get<int>() == 0);
   // The localizer followed the robot on its scans while the odometry was away.
   CHECK(s["ate_rmse_m"].get<double>() <= 0.05);
+  // ... and the controller steers by the same odometry frame after the take-up: dead reckoning
+  // from the estimate with the ARCOS thread's raw odometry put the robot 2.2 m off, steering it
+  // into walls (blocked goals, a short exploration).
+  CHECK(s["control_pose_error_m"]["max"].get<double>() <= 0.15);
   const nlohmann::json r = nlohmann::json::parse(slurp(d / "out" / "sim_robot.json"));
   CHECK(r["last_motion_s"].get<double>() > o["to_s"].get<double>() + 5.0);
   fs::remove_all(d);
