@@ -14,6 +14,7 @@ const char* command_reason_name(CommandReason r) {
     case CommandReason::kStall: return "stall";
     case CommandReason::kRecovery: return "recovery";
     case CommandReason::kStalePose: return "stale_pose";
+    case CommandReason::kLocalizationLate: return "localization_late";
   }
   return "?";
 }

@@ -20,6 +20,7 @@ enum class CommandReason : std::uint8_t {
   kStall,       // a wheel stalls: zero at once
   kRecovery,    // the localization-loss recovery is moving the robot (or gave up)
   kStalePose,   // the pose is older than pose_timeout_s: braking to rest
+  kLocalizationLate,  // a scan is not localized localization_timeout_s after it came: zero at once
 };
 const char* command_reason_name(CommandReason r);
 
@@ -62,6 +63,10 @@ struct ControlInput {
   std::span<const SonarReading> sonars{};
   bool bumper = false;
   bool stall = false;
+  // The localization's progress: when the oldest scan not yet localized came (-1: none waits),
+  // and until when the localizer said it waits for that scan's odometry (a legitimate delay).
+  std::int64_t unlocalized_since_ns = -1;
+  std::int64_t localizer_waiting_until_ns = 0;
 };
 
 struct VelocityCommand {

@@ -33,6 +33,11 @@ struct ControlParams {
   double dt_min_s = 0.001;          // dt from consecutive now_ns, clamped to [dt_min, dt_max]
   double dt_max_s = 0.2;
   double pose_timeout_s = 0.5;      // a pose older than this stops the robot (no blind driving)
+  // A scan that came this long ago and is still not localized (and the localizer is not waiting
+  // for its odometry) stops the robot at once: a stalled localization is caught one scan after
+  // the stall, long before the last pose's age passes pose_timeout_s (poses reach 0.35 s of age
+  // in normal running: the sweep, the line, the SIP after it, a scan period).
+  double localization_timeout_s = 0.15;
 
   // Safety: the robot is a disk; the zone is its forward sweep, inflated by side_margin, plus
   // the braking distance at the current speed and stop_margin ahead.

@@ -63,6 +63,11 @@ void Controller::follow_heading(const Pose2& T_map_base) {
   th_last_rad_ = T_map_base.th_rad;
 }
 
+bool Controller::localization_late(const ControlInput& in) const {
+  return in.unlocalized_since_ns >= 0 && in.now_ns > in.localizer_waiting_until_ns &&
+         in.now_ns - in.unlocalized_since_ns > std::llround(params_.localization_timeout_s * 1e9);
+}
+
 bool Controller::pose_stale(const ControlInput& in) const {
   return static_cast<double>(in.now_ns - in.pose_stamp_ns) * 1e-9 > params_.pose_timeout_s;
 }
@@ -168,6 +173,11 @@ VelocityCommand Controller::step(const ControlInput& in) {
   if (lim.limited) {
     v = lim.v_mps;
     reason = lim.reason;
+  }
+  if (localization_late(in)) {
+    v = 0.0;
+    w = 0.0;
+    reason = CommandReason::kLocalizationLate;
   }
   if (in.bumper || in.stall) {
     v = 0.0;

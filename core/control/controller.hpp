@@ -8,7 +8,9 @@
 //      |dw/dt| <= alpha_max, from the last command; never in reverse;
 //   3. the safety filter on translation (laser and sonars: Safety), which may brake harder, at
 //      brake_decel; bumper or stall: zero at once.
-// A stale pose (older than pose_timeout_s) brakes to rest. Nothing here allocates, locks or throws.
+// A stale pose (older than pose_timeout_s) brakes to rest; a scan left unlocalized for
+// localization_timeout_s (a stalled localization) zeroes the command at once. Nothing here
+// allocates, locks or throws.
 #include <cstdint>
 
 #include "core/control/command.hpp"
@@ -65,6 +67,7 @@ class Controller {
   Desired goal_motion(const ControlInput& in);
   Desired recovery_motion(const ControlInput& in, RecoveryState rs);
   bool pose_stale(const ControlInput& in) const;
+  bool localization_late(const ControlInput& in) const;
 
   ControlParams params_;
   Recovery recovery_;

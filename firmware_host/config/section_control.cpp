@@ -19,6 +19,7 @@ void read_section(TableReader& t, core::ControlParams& p) {
   t.get("k_heading", p.k_heading, 0.0, 100.0);
   t.get("k_turn", p.k_turn, 0.0, 100.0);
   t.get("pose_timeout_s", p.pose_timeout_s, 0.01, 10.0);
+  t.get("localization_timeout_s", p.localization_timeout_s, 0.01, 10.0);
   t.get("robot_radius_m", p.robot_radius_m, 0.05, 2.0);
   t.get("side_margin_m", p.side_margin_m, 0.0, 1.0);
   t.get("contact_margin_m", p.contact_margin_m, 0.0, 1.0);

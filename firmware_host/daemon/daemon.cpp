@@ -1,5 +1,6 @@
 #include "firmware_host/daemon/daemon.hpp"
 
+#include <limits>
 #include <unistd.h>
 
 #include <algorithm>
@@ -226,6 +227,8 @@ class Daemon {
   std::atomic<TimeNs> last_scan_ns_{0};
   std::atomic<std::uint64_t> stale_commands_{0}, dropped_scans_{0}, odom_extrapolated_{0};
   std::atomic<std::uint64_t> scans_in_{0};  // scans the scip thread read
+  std::atomic<TimeNs> loc_waiting_until_ns_{0};  // the localizer waits for a scan's SIP until then
+  std::atomic<std::uint64_t> localization_late_stops_{0};
   // The drivers' link counters, each written by its own thread every cycle (for the summary).
   rt::Mailbox<drivers::arcos::ClientStats> arcos_stats_box_;
   rt::Mailbox<drivers::scip::UrgCounters> scip_stats_box_;
@@ -522,7 +525,7 @@ void Daemon::scip_thread() {
     }
     if (r == drivers::scip::ReadResult::kScan) {
       msg->arrival_mono_ns = rt::monotonic_now_ns();
-      scans_in_.fetch_add(1, std::memory_order_relaxed);
+      msg->seq = scans_in_.fetch_add(1, std::memory_order_relaxed) + 1;
       // Its obstacles to the safety checks at once (the end-to-end path), before localizing.
       const core::LaserScan& sc = msg->scan;
       std::uint32_t n = 0;
@@ -536,6 +539,7 @@ void Daemon::scip_thread() {
       }
       obstacles->points = n;
       obstacles->localized = false;
+      obstacles->seq = msg->seq;
       obstacles->stamp_ns = sc.stamp_ns;
       obstacles->arrival_mono_ns = msg->arrival_mono_ns;
       if (obstacle_ring_.try_push(*obstacles)) domain_->post(kEvPose);
@@ -640,6 +644,8 @@ void Daemon::localization_thread() {
     auto newest_odom = [&] { return odom_back().stamp_ns; };
     // ... while SIPs come: a silent link is not waited on at every scan (the scans would fall behind).
     const bool sips_coming = t_last - newest_odom() < kOdomWaitMaxNs + 150 * rt::kNsPerMs;
+    // The controller tells this wait from a stall.
+    if (sips_coming && newest_odom() < t_last) loc_waiting_until_ns_.store(give_up, std::memory_order_release);
     while (sips_coming && newest_odom() < t_last && domain_->now_ns() < give_up && !shutting_down()) {
       if (domain_->wait(rt::WaitSpec{give_up, -1, -1, kEvOdom}, &seen_odom) == rt::WakeReason::kStopping) break;
       take_odometry();
@@ -675,6 +681,7 @@ void Daemon::localization_thread() {
     pose.stamp_ns = scan.stamp_ns;
     pose.arrival_mono_ns = loc_scan_->arrival_mono_ns;
     pose.scan_index = scan_index;
+    pose.seq = loc_scan_->seq;
     pose.points = 0;  // its obstacles went to the controller when it arrived
     pose.T_map_base = est;
     pose.odom_at_stamp = odom0;
@@ -722,6 +729,7 @@ void Daemon::stall_if_due(const char* thread) {
     if (stalls_done_[i] || st.thread != thread || now - t0_ns_ < static_cast<TimeNs>(st.at_s * 1e9)) continue;
     stalls_done_[i] = 1;
     event("test hook: the %s thread stalls for %.1f s", thread, st.for_s);
+    if (devices_) devices_->watch_stop(now, static_cast<int>(i));  // when the robot was stopped
     domain_->sleep_until(now + static_cast<TimeNs>(st.for_s * 1e9));
   }
 }
@@ -745,8 +753,20 @@ void Daemon::control_thread() {
   double goal_started_s = 0.0, goal_budget_s = 0.0, blocked_s = 0.0;
   TimeNs last_cycle = domain_->now_ns();
   bool counting = false;
+  // Scans reach the controller (their obstacles) before their poses do: when the oldest one not
+  // localized yet came tells a stalled localization within a scan, where the last pose's age
+  // (up to 0.35 s in normal running) would take pose_timeout_s.
+  std::array<std::pair<std::uint64_t, TimeNs>, 16> pending{};  // (seq, when it came)
+  std::size_t pending_head = 0, pending_n = 0;
+  const TimeNs late_after_ns = std::llround(cfg_.control.localization_timeout_s * 1e9);
+  std::uint64_t late_stepped_seq = 0;  // a late scan wakes the controller once, then its ticks
+  auto late_at = [&]() -> TimeNs {
+    if (pending_n == 0 || pending[pending_head].first == late_stepped_seq) return std::numeric_limits<TimeNs>::max();
+    return std::max(pending[pending_head].second + late_after_ns, loc_waiting_until_ns_.load(std::memory_order_acquire)) + 1;
+  };
+  bool was_late = false;
   while (!shutting_down()) {
-    const rt::WakeReason why = domain_->wait(rt::WaitSpec{next_tick, -1, -1, kEvPose}, &seen_pose);
+    const rt::WakeReason why = domain_->wait(rt::WaitSpec{std::min(next_tick, late_at()), -1, -1, kEvPose}, &seen_pose);
     if (why == rt::WakeReason::kStopping) break;
     stall_if_due("control");
     const TimeNs now = domain_->now_ns();
@@ -795,9 +815,18 @@ void Daemon::control_thread() {
       in.sonars = sonars;
       in.bumper = robot.front_bumpers != 0 || robot.rear_bumpers != 0;
       in.stall = robot.stall;
+      in.unlocalized_since_ns = pending_n > 0 ? pending[pending_head].second : -1;
+      in.localizer_waiting_until_ns = loc_waiting_until_ns_.load(std::memory_order_acquire);
       const bool lost = lost_.load(std::memory_order_acquire);
       ctl.set_lost(lost, now);  // stop, then turn slowly in place until relocalized
       const core::VelocityCommand cmd = ctl.step(in);
+      const bool late = cmd.reason == core::CommandReason::kLocalizationLate;
+      if (late && !was_late) {
+        localization_late_stops_.fetch_add(1, std::memory_order_relaxed);
+        event("localization late: a scan that came %.0f ms ago is not localized; robot stopped",
+              static_cast<double>(now - pending[pending_head].second) * 1e-6);
+      }
+      was_late = late;
       const double dt_s = static_cast<double>(now - last_cycle) * 1e-9;
       last_cycle = now;
       if (lost) {
@@ -839,7 +868,9 @@ void Daemon::control_thread() {
       domain_->post(kEvCommand);
     };
     bool stepped = false;
+    const TimeNs due = late_at();
     while (obstacle_ring_.try_pop(p)) {
+      if (pending_n < pending.size()) pending[(pending_head + pending_n++) % pending.size()] = {p.seq, now};
       nl = p.points;
       for (std::uint32_t i = 0; i < nl; ++i) laser_base[i] = Vec2(p.laser_base_xy[2 * i], p.laser_base_xy[2 * i + 1]);
       step(p.arrival_mono_ns);  // end to end: the first command from the scan
@@ -851,13 +882,18 @@ void Daemon::control_thread() {
         est = p.T_map_base;
         odom_at_est = p.odom_at_stamp;
         odom_offset_at_est = p.odom_offset;
+        while (pending_n > 0 && pending[pending_head].first <= p.seq) {
+          pending_head = (pending_head + 1) % pending.size();
+          --pending_n;
+        }
         est_stamp = p.stamp_ns;
         quality = p.quality;
       }
       step(0);
       stepped = true;
     }
-    if (now >= next_tick) {
+    if (now >= due) late_stepped_seq = pending[pending_head].first;
+    if (now >= next_tick || now >= due) {
       if (!stepped) step(0);
       while (next_tick <= now) next_tick += kControlPeriodNs;
     }
@@ -1429,6 +1465,7 @@ void Daemon::write_outputs(bool final_pass) {
   sm.extra["graph_optimizations"] = final_pass ? graph_->optimizations() : 0;  // applied
   sm.extra["false_loop_closures"] = 0;
   sm.extra["stale_commands"] = stale_commands_.load();
+  sm.extra["localization_late_stops"] = localization_late_stops_.load();
   sm.extra["deadline_misses"] = {{"control", control_deadline_misses_.load()},
                                  {"localization", localization_deadline_misses_.load()}};
   sm.extra["odometry_extrapolated_scans"] = odom_extrapolated_.load();
@@ -1463,6 +1500,13 @@ void Daemon::write_outputs(bool final_pass) {
                       {"last_bytes_s", s_of(o.last_to_host_ns)}, {"moving", o.moving},
                       {"stop_commanded_s", s_of(o.stop_commanded_ns)}, {"at_rest_s", s_of(o.at_rest_ns)}});
     sm.extra["outages"] = outs;
+    nlohmann::json stalls = nlohmann::json::array();
+    for (const hil::sim::StopWatch& w : devices_->stop_watches()) {
+      const DaemonOptions::Stall& st = opt_.stalls[static_cast<std::size_t>(w.tag)];
+      stalls.push_back({{"thread", st.thread}, {"from_s", s_of(w.since_ns)}, {"for_s", st.for_s}, {"moving", w.moving},
+                        {"stop_commanded_s", s_of(w.stop_commanded_ns)}, {"at_rest_s", s_of(w.at_rest_ns)}});
+    }
+    sm.extra["stalls"] = stalls;
   }
   sm.extra["matched_mean"] = static_cast<double>(matched_sum) / n;
   sm.extra["speed"] = opt_.speed;

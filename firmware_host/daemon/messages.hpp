@@ -63,6 +63,7 @@ struct RobotMsg {
 struct ScanMsg {
   core::LaserScan scan;
   TimeNs arrival_mono_ns = 0;  // CLOCK_MONOTONIC when its last byte was read (end-to-end latency)
+  std::uint64_t seq = 0;       // the scip thread's count: its obstacles' and its pose's too
 };
 
 /// A localized pose and what the safety checks need of its scan (localization -> control).
@@ -80,6 +81,7 @@ struct PoseMsg {
   double quality = 0.0;
   TimeNs arrival_mono_ns = 0;
   std::uint64_t scan_index = 0;
+  std::uint64_t seq = 0;        // ScanMsg::seq of its scan
   std::uint32_t points = 0;
   std::array<float, 2 * core::kMaxBeams> laser_base_xy{};  // returns in the base frame
 };

@@ -217,12 +217,16 @@ void SimDevices::step_to(rt::TimeNs t_ns) {
     } else if (log_.last_motion_ns >= 0 && log_.stopped_at_ns < 0) {
       log_.stopped_at_ns = t_ns;
     }
-    for (OutageRecord& o : outage_log_) {
-      // Once the cable was pulled: the stop (a zero target, from the host or the robot's own
-      // watchdog), then the robot at rest.
-      if (o.stop_commanded_ns < 0 && tel.target_v_mmps == 0.0 && tel.target_w_dps == 0.0) o.stop_commanded_ns = t_ns;
-      if (o.stop_commanded_ns >= 0 && o.at_rest_ns < 0 && !moving) o.at_rest_ns = t_ns;
-    }
+    // Once the cable was pulled (or a stop watched for): the stop (a zero target, from the host or
+    // the robot's own watchdog), then the robot at rest.
+    const auto track = [&](rt::TimeNs& stop_ns, rt::TimeNs& rest_ns) {
+      if (stop_ns < 0 && tel.target_v_mmps == 0.0 && tel.target_w_dps == 0.0) stop_ns = t_ns;
+      if (stop_ns >= 0 && rest_ns < 0 && !moving) rest_ns = t_ns;
+    };
+    for (OutageRecord& o : outage_log_) track(o.stop_commanded_ns, o.at_rest_ns);
+    for (StopWatch& w : stop_watches_)
+      if (t_ns >= w.since_ns) track(w.stop_commanded_ns, w.at_rest_ns);
+    moving_ = moving;
     if (motors_were_enabled_ && !tel.motors_enabled) log_.motors_off_ns = t_ns;
     if (tel.motors_enabled) log_.motors_off_ns = kNever;
     motors_were_enabled_ = tel.motors_enabled;
@@ -360,6 +364,20 @@ LinkFaults SimDevices::link_faults(int device) const {
   LinkFaults f{to_host_[device].counts(), from_host_[device].counts(), 0};
   for (const OutageRecord& o : outage_log_) f.outages += o.device == device;
   return f;
+}
+
+void SimDevices::watch_stop(rt::TimeNs t_ns, int tag) {
+  std::lock_guard<std::mutex> lk(mu_);
+  StopWatch w;
+  w.since_ns = t_ns;
+  w.tag = tag;
+  w.moving = moving_;
+  stop_watches_.push_back(w);
+}
+
+std::vector<StopWatch> SimDevices::stop_watches() const {
+  std::lock_guard<std::mutex> lk(mu_);
+  return stop_watches_;
 }
 
 std::vector<OutageRecord> SimDevices::outages() const {

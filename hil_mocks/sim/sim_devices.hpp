@@ -65,6 +65,16 @@ struct OutageRecord {
   rt::TimeNs at_rest_ns = -1;           // ... and first time it was at rest after that
 };
 
+/// From a given moment on (a test hook's thread stall): the robot's first zero target speed, and
+/// the first time it was at rest after that.
+struct StopWatch {
+  rt::TimeNs since_ns = 0;
+  int tag = 0;                          // the caller's
+  bool moving = false;                  // the robot was moving at since_ns
+  rt::TimeNs stop_commanded_ns = -1;
+  rt::TimeNs at_rest_ns = -1;
+};
+
 /// What the fault injection did to one device's link (both directions).
 struct LinkFaults {
   faults::FaultCounts to_host, from_host;
@@ -129,6 +139,9 @@ class SimDevices {
   /// The faults injected so far on a device's link (0 the P3DX's, 1 the URG's).
   LinkFaults link_faults(int device) const;
   std::vector<OutageRecord> outages() const;
+  /// Starts a StopWatch at t_ns (any thread); stop_watches() in the order started.
+  void watch_stop(rt::TimeNs t_ns, int tag);
+  std::vector<StopWatch> stop_watches() const;
 
  private:
   void step_to(rt::TimeNs t_ns);
@@ -153,6 +166,8 @@ class SimDevices {
   bool unplugged_[2] = {false, false};
   rt::TimeNs last_to_host_ns_[2] = {-1, -1};
   std::vector<OutageRecord> outage_log_;
+  std::vector<StopWatch> stop_watches_;
+  bool moving_ = false;  // at the last tick
   std::vector<std::uint8_t> faulted_;
   std::atomic<bool> stop_{false};
   std::atomic<rt::TimeNs> stop_at_ns_{0};

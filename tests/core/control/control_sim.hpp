@@ -29,6 +29,7 @@ struct Rig {
   std::int64_t frozen_stamp_ns = 0;
   double quality = 1.0;
   bool bumper = false, stall = false;
+  std::int64_t unlocalized_since_ns = -1, localizer_waiting_until_ns = 0;
   VelocityCommand last{};
 
   void make_scan() {
@@ -52,6 +53,8 @@ struct Rig {
     in.sonars = sonars;
     in.bumper = bumper;
     in.stall = stall;
+    in.unlocalized_since_ns = unlocalized_since_ns;
+    in.localizer_waiting_until_ns = localizer_waiting_until_ns;
     return in;
   }
 

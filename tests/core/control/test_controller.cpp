@@ -71,6 +71,45 @@ TEST_CASE("a stale pose brakes the robot to rest at a_max", "[core][control]") {
   CHECK(rig.last.reason == CommandReason::kStalePose);
 }
 
+TEST_CASE("a scan left unlocalized past localization_timeout_s zeroes the command at once", "[core][control]") {
+  Rig rig;
+  const ControlParams& p = rig.ctl.params();
+  REQUIRE(p.localization_timeout_s == 0.15);
+  rig.dt_ns = 50'000'000;  // the daemon's control period
+  rig.ctl.set_goal({{0.0, 0.0}, {10.0, 0.0}});
+  for (int i = 0; i < 50; ++i) rig.cycle();
+  REQUIRE(rig.last.v_mps == Approx(0.5));
+  const std::int64_t came = rig.now_ns;  // a scan comes; its pose does not
+  rig.unlocalized_since_ns = came;
+  SECTION("within the timeout: driving on the last pose") {
+    for (int i = 0; i < 3; ++i) CHECK(rig.cycle().v_mps > 0.4);  // 0, 50, 100 ms
+    rig.now_ns = came + 150'000'000;
+    CHECK(rig.cycle().v_mps > 0.4);  // exactly the timeout: not yet
+  }
+  SECTION("past it: zero at once, not braking at a_max as on a stale pose") {
+    rig.now_ns = came + 150'000'001;
+    const VelocityCommand c = rig.cycle();
+    CHECK(c.v_mps == 0.0);
+    CHECK(c.w_radps == 0.0);
+    CHECK(c.reason == CommandReason::kLocalizationLate);
+  }
+  SECTION("the localizer waiting for the scan's SIP is not a stall, until its wait ends") {
+    rig.localizer_waiting_until_ns = came + 250'000'000;
+    rig.now_ns = came + 200'000'000;
+    CHECK(rig.cycle().v_mps > 0.4);
+    rig.now_ns = came + 250'000'001;
+    CHECK(rig.cycle().reason == CommandReason::kLocalizationLate);
+  }
+  SECTION("localized: driving again") {
+    rig.now_ns = came + 200'000'000;
+    REQUIRE(rig.cycle().v_mps == 0.0);
+    rig.unlocalized_since_ns = -1;
+    for (int i = 0; i < 5; ++i) rig.cycle();
+    CHECK(rig.last.v_mps > 0.0);
+    CHECK(rig.last.reason != CommandReason::kLocalizationLate);
+  }
+}
+
 TEST_CASE("dt comes from consecutive now_ns, clamped", "[core][control]") {
   Rig rig;
   rig.ctl.set_goal({{0.0, 0.0}, {10.0, 0.0}});

@@ -210,9 +210,35 @@ TEST_CASE("splamd --sim: a stalled localization thread: reported, and the robot 
   INFO(r.dump() << s["deadline_misses"].dump());
   CHECK(s["deadline_misses"]["localization"].get<int>() == 1);
   CHECK(slurp(d / "out" / "events.log").find("localization: no pose for") != std::string::npos);
-  // The pose is stale after pose_timeout_s (0.5 s), then the braking time and 0.2 s.
-  CHECK(r["stopped_at_s"].get<double>() <= 8.0 + 0.5 + 0.63 + 0.2);
+  // The first scan left unlocalized for [control] localization_timeout_s stops the robot, within
+  // a scan period and that timeout of the stall; at rest after the braking time and 0.2 s.
+  REQUIRE(s["stalls"].size() == 1);
+  const nlohmann::json& st = s["stalls"][0];
+  REQUIRE(st["moving"].get<bool>());
+  CHECK(st["stop_commanded_s"].get<double>() - st["from_s"].get<double>() <= 0.1 + 0.15 + 0.01);
+  CHECK(st["at_rest_s"].get<double>() - st["stop_commanded_s"].get<double>() <= 0.63 + 0.2);
+  CHECK(s["localization_late_stops"].get<int>() == 1);
   CHECK(r["last_motion_s"].get<double>() < 9.5);
+  fs::remove_all(d);
+}
+
+TEST_CASE("splamd --sim: the localization stalled for 1 s: a stop within 300 ms, then driving on") {
+  // The reliability issue's case: every command carries its pose's stamp, and every scan reaches
+  // the controller before its pose does; a scan not localized in time is a stop.
+  const fs::path d = fresh_dir("stall-loc-1s");
+  REQUIRE(run({"--sim", "--quiet", "--duration", "20", "--stall", "localization:8:1", "--out", (d / "out").string()},
+              d / "log") == 0);
+  const nlohmann::json s = summary(d / "out");
+  const nlohmann::json r = nlohmann::json::parse(slurp(d / "out" / "sim_robot.json"));
+  INFO(s.dump(1));
+  REQUIRE(s["stalls"].size() == 1);
+  const nlohmann::json& st = s["stalls"][0];
+  REQUIRE(st["moving"].get<bool>());
+  CHECK(st["stop_commanded_s"].get<double>() - st["from_s"].get<double>() <= 0.3);
+  CHECK(s["localization_late_stops"].get<int>() == 1);
+  CHECK(s["collisions"].get<int>() == 0);
+  CHECK(s["ate_rmse_m"].get<double>() <= 0.05);
+  CHECK(r["last_motion_s"].get<double>() > 12.0);  // localized again, driving on
   fs::remove_all(d);
 }
 
@@ -324,5 +350,8 @@ TEST_CASE("splamd --sim explores corridors through the real drivers: coverage, A
   CHECK(s["odom_ate_rmse_m"].get<double>() >= 10.0 * s["ate_rmse_m"].get<double>());
   CHECK(s["collisions"].get<int>() == 0);
   CHECK(s["allocations_after_init"].get<int>() == 0);
+  // A healthy localization is never taken for a stalled one, nor the steered-by pose far off.
+  CHECK(s["localization_late_stops"].get<int>() == 0);
+  CHECK(s["control_pose_error_m"]["max"].get<double>() <= 0.2);
   fs::remove_all(d);
 }
