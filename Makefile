@@ -64,11 +64,14 @@ logs: build
 # the localization-aware scoring and with new-area scoring alone; the table lands in
 # $(BUILD_DIR)/eval/explore/table.md; then splamd --sim over the same seeds and worlds, through the
 # real drivers: $(BUILD_DIR)/eval/daemon/table.md; then a 2 h soak (firmware_host/scripts/soak.sh):
-# $(BUILD_DIR)/eval/soak/report.md. SEEDS="1 2" WORLDS="office" narrow the sweeps.
+# $(BUILD_DIR)/eval/soak/report.md; then whole explorations through faulty links
+# (firmware_host/scripts/faults.sh): $(BUILD_DIR)/eval/faults/table.md. SEEDS="1 2" WORLDS="office"
+# narrow the sweeps.
 eval: build
 	@bash firmware_host/scripts/eval_explore.sh $(BUILD_DIR) "$(or $(SEEDS),1 2 3 4 5 6 7 8 9 10)" "$(or $(WORLDS),corridors rotunda office twin-wards atrium)"
 	@bash firmware_host/scripts/eval_daemon.sh $(BUILD_DIR) "$(or $(SEEDS),1 2 3 4 5 6 7 8 9 10)" "$(or $(WORLDS),corridors rotunda office twin-wards atrium)"
 	@bash firmware_host/scripts/soak.sh $(BUILD_DIR)
+	@bash firmware_host/scripts/faults.sh $(BUILD_DIR)
 
 # The executables, configs, systemd unit, udev rules and sysusers entry under $(PREFIX) (the config
 # in $(PREFIX)/etc/splamd, /etc/splamd for PREFIX=/usr); systemd/README.md says how to enable it.
