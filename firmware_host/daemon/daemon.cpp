@@ -77,6 +77,7 @@ constexpr double kOdomExtrapolateMax_s = 0.3;  // beyond the last SIP, at its sp
 constexpr TimeNs kOdomWaitMaxNs = 250 * rt::kNsPerMs;  // a SIP every 100 ms plus its time on the wire
 constexpr TimeNs kOdomGapNs = 500 * rt::kNsPerMs;      // SIPs this far apart: the link was lost between
 constexpr std::size_t kLatencyCapacity = 1 << 21;
+constexpr double kSvgPathStep_m = 0.1;  // map.svg's paths: a point every this far
 constexpr TimeNs kRelocTimeoutNs = 60 * rt::kNsPerS;  // lost this long: the robot stops, reported
 constexpr int kMaxLossEvents = 64;                     // losses and relocalizations kept for the summary
 
@@ -184,7 +185,8 @@ class Daemon {
   /// scans, and on a confirmed place the localizer reset there. True when relocalized.
   bool plan_lost(TimeNs now);
   /// summary.json's kidnap keys from the simulated kidnaps, the losses and the trajectory.
-  void kidnap_summary(nlohmann::json& extra, bool final_pass) const;
+  /// The kidnap keys; the relocalization times from `rows` (the whole trajectory, the last pass).
+  void kidnap_summary(nlohmann::json& extra, const std::vector<io::TrajectoryRow>& rows, bool final_pass) const;
 
   DaemonOptions opt_;
   SplamConfig cfg_;
@@ -210,7 +212,7 @@ class Daemon {
   rt::Mailbox<PlannerMsg> planner_box_;
   rt::Mailbox<ControlPoseMsg> control_pose_box_;
   // Under --sim: the control pose's error against the truth, sampled by the io thread.
-  std::vector<double> control_pose_err_m_;
+  std::vector<float> control_pose_err_m_;
   std::uint64_t control_pose_seen_ = 0;
   rt::SpscRing<TrajMsg, 1024> traj_ring_;
   rt::MpscRing<EventMsg> event_ring_{1024};
@@ -289,9 +291,28 @@ class Daemon {
   std::vector<float> latency_us_, latency_e2e_us_;  // reserved at start: no allocation while running
   std::atomic<std::size_t> n_latency_{0}, n_e2e_{0};
 
-  // io thread's.
-  std::vector<io::TrajectoryRow> rows_;
-  std::vector<TrajMsg> traj_;
+  // io thread's. The trajectory: each drained scan's record goes to a spill file (unlinked: the
+  // disk holds it, so memory stays flat over hours) and its row of the online estimate is
+  // appended to trajectory.csv at the next refresh; the last pass rewrites trajectory.csv from the
+  // spill with the pose graph's corrections. In memory per scan: two floats for the summary.
+  struct TrajRecord {
+    TrajMsg msg;
+    Pose2 truth;  // --sim: the true pose at the scan's stamp
+  };
+  void take_trajectory(const TrajMsg& tm);
+  bool append_trajectory(std::string& err);
+  io::TrajectoryRow row_of(const TrajRecord& r, const Pose2& T_map_odom, const Pose2& est) const;
+  std::FILE* spill_ = nullptr;
+  std::vector<TrajRecord> traj_new_;  // drained since the last append to trajectory.csv
+  std::size_t traj_n_ = 0;
+  TrajMsg traj_first_{}, traj_last_{};
+  std::vector<float> traj_latency_us_, traj_odom_wait_ms_;
+  double traj_se_ = 0.0, traj_so_ = 0.0, traj_max_pos_ = 0.0, traj_max_head_ = 0.0, traj_est_m_ = 0.0;
+  long long traj_matched_ = 0;
+  io::SvgLayers traj_paths_;  // thinned: a point every kSvgPathStep_m of estimated travel
+  Vec2 traj_kept_{0.0, 0.0};
+  bool csv_started_ = false;
+  long csv_good_bytes_ = 0;  // trajectory.csv up to its last whole append
   std::unique_ptr<MapSnapshot> snap_;
   io::EventLog events_;
   record::RecordingWriter recorder_;
@@ -375,6 +396,7 @@ void Daemon::arcos_thread() {
   bool counting = false;
   std::uint64_t a0 = 0;
   bool was_enabled = false;
+  std::uint32_t session_seen = 0;
   while (!shutting_down()) {
     rt::WaitSpec w;
     w.deadline_ns = next;
@@ -437,7 +459,12 @@ void Daemon::arcos_thread() {
       for (std::size_t k = 0; k < m.sonar_range_m.size() && k < rs.sonar_range_m.size(); ++k)
         m.sonar_range_m[k] = rs.sonar_range_m[k];
       robot_box_.write(m);
-      // Motors turned off from the robot (its stop button): held until `splamd ctl resume`.
+      // Motors turned off from the robot (its stop button): held until `splamd ctl resume`. Only
+      // within a session: a new one (a reconnect) starts with them off until its ENABLE acts.
+      if (rs.session != session_seen) {
+        session_seen = rs.session;
+        was_enabled = false;
+      }
       if (was_enabled && !rs.motors_enabled && !held_by_robot_.load()) {
         held_by_robot_.store(true);
         event("the robot's motors were disabled on the robot: holding still until `splamd ctl resume`");
@@ -1240,12 +1267,87 @@ void Daemon::supervisor_thread() {
 
 // --- io ------------------------------------------------------------------------------------------
 
+void Daemon::take_trajectory(const TrajMsg& tm) {
+  TrajRecord r{tm, Pose2{}};
+  const bool sim = devices_ != nullptr;
+  if (sim) r.truth = devices_->true_pose_at(tm.stamp_ns);
+  if (spill_ != nullptr && std::fwrite(&r, sizeof r, 1, spill_) != 1) {
+    std::fclose(spill_);  // the temporary disk is full: the final pass keeps the online rows
+    spill_ = nullptr;
+  }
+  if (traj_n_ == 0) traj_first_ = tm;
+  const Pose2 T_map_odom = start_pose_ * traj_first_.odo.inverse();
+  if (traj_n_ > 0) traj_est_m_ += (tm.est.translation() - traj_last_.est.translation()).norm();
+  traj_last_ = tm;
+  ++traj_n_;
+  traj_new_.push_back(r);
+  traj_latency_us_.push_back(tm.latency_us);
+  traj_odom_wait_ms_.push_back(tm.odom_wait_ms);
+  traj_matched_ += tm.matched;
+  const Pose2 odo = T_map_odom * tm.odo;
+  if (sim) {
+    const double e = (tm.est.translation() - r.truth.translation()).norm();
+    const double eo = (odo.translation() - r.truth.translation()).norm();
+    traj_se_ += e * e;
+    traj_so_ += eo * eo;
+    traj_max_pos_ = std::max(traj_max_pos_, e);
+    traj_max_head_ = std::max(traj_max_head_, std::abs(wrap_pi(tm.est.th_rad - r.truth.th_rad)));
+  }
+  if (traj_n_ == 1 || (tm.est.translation() - traj_kept_).norm() >= kSvgPathStep_m) {
+    traj_kept_ = tm.est.translation();
+    traj_paths_.estimated_path.push_back(tm.est.translation());
+    traj_paths_.odometry_path.push_back(odo.translation());
+    if (sim) traj_paths_.true_path.push_back(r.truth.translation());
+  }
+}
+
+io::TrajectoryRow Daemon::row_of(const TrajRecord& r, const Pose2& T_map_odom, const Pose2& est) const {
+  io::TrajectoryRow row;
+  row.t_s = static_cast<double>(r.msg.stamp_ns - t0_ns_) * 1e-9;
+  row.est = est;
+  row.odo = T_map_odom * r.msg.odo;
+  row.matched = r.msg.matched;
+  row.quality = r.msg.quality;
+  row.has_truth = devices_ != nullptr;
+  row.truth = r.truth;
+  return row;
+}
+
+bool Daemon::append_trajectory(std::string& err) {
+  // Appended, not rewritten: a refresh costs what came since the last one. A failed append is cut
+  // back to the last whole one, so the file stays readable; its rows come again at the next.
+  const fs::path path = out_ / "trajectory.csv";
+  std::FILE* f = std::fopen(path.c_str(), csv_started_ ? "r+" : "w");
+  if (f == nullptr) {
+    err = path.string() + ": " + std::strerror(errno);
+    return false;
+  }
+  bool ok = std::fseek(f, csv_good_bytes_, SEEK_SET) == 0;
+  if (ok && !csv_started_) ok = io::write_trajectory_header(f);
+  const Pose2 T_map_odom = start_pose_ * traj_first_.odo.inverse();
+  for (std::size_t i = 0; ok && i < traj_new_.size(); ++i) ok = io::write_trajectory_row(f, row_of(traj_new_[i], T_map_odom, traj_new_[i].msg.est));
+  ok = ok && std::fflush(f) == 0;
+  const long end = ok ? std::ftell(f) : csv_good_bytes_;
+  if (!ok) err = path.string() + ": " + std::strerror(errno);
+  ok = ok && end >= 0;
+  if (ok) {
+    csv_good_bytes_ = end;
+    csv_started_ = true;
+    traj_new_.clear();
+  }
+  // Cut back what a failed append left (or nothing: it ended there).
+  const bool cut = ::ftruncate(fileno(f), csv_good_bytes_) == 0;
+  std::fclose(f);
+  return ok && cut;
+}
+
 void Daemon::drain_io() {
   TrajMsg tm;
-  while (traj_ring_.try_pop(tm)) traj_.push_back(tm);
+  while (traj_ring_.try_pop(tm)) take_trajectory(tm);
   ControlPoseMsg cp;
   if (devices_ != nullptr && control_pose_box_.read_if_newer(cp, control_pose_seen_))
-    control_pose_err_m_.push_back((cp.T_map_base.translation() - devices_->true_pose_at(cp.stamp_ns).translation()).norm());
+    control_pose_err_m_.push_back(
+        static_cast<float>((cp.T_map_base.translation() - devices_->true_pose_at(cp.stamp_ns).translation()).norm()));
   EventMsg em;
   while (event_ring_.try_pop(em)) {
     const double t_s = static_cast<double>(em.t_ns - t0_ns_) * 1e-9;
@@ -1351,41 +1453,52 @@ void Daemon::io_thread() {
 void Daemon::write_outputs(bool final_pass) {
   std::string err;
   const bool sim = devices_ != nullptr;
-  // The odometry placed at the start pose (its own frame starts wherever the robot was switched on).
-  const Pose2 T_map_odom = traj_.empty() ? Pose2{} : start_pose_ * traj_.front().odo.inverse();
-  rows_.clear();
-  rows_.reserve(traj_.size());
-  io::SvgLayers layers;
+  // The run's figures: the online estimate's, kept as the scans came; the last pass reads the
+  // spilled records back and takes the pose graph's corrections (the ATE after loop closure).
+  double se = traj_se_, so = traj_so_, max_pos = traj_max_pos_, max_head = traj_max_head_;
+  io::SvgLayers layers = traj_paths_;
   std::vector<Pose2> est_path;
-  double se = 0.0, so = 0.0, max_pos = 0.0, max_head = 0.0;
-  std::vector<double> lat;
-  lat.reserve(traj_.size());
-  int matched_sum = 0;
-  for (std::size_t i = 0; i < traj_.size(); ++i) {
-    const TrajMsg& t = traj_[i];
-    io::TrajectoryRow row;
-    row.t_s = static_cast<double>(t.stamp_ns - t0_ns_) * 1e-9;
-    row.est = final_pass && cfg_.graph.enabled && i < graph_->scan_count() ? graph_->corrected_pose(i) : t.est;
-    row.odo = T_map_odom * t.odo;
-    row.matched = t.matched;
-    matched_sum += t.matched;
-    row.quality = t.quality;
-    if (sim) {
-      row.has_truth = true;
-      row.truth = devices_->true_pose_at(t.stamp_ns);
-      const double e = (row.est.translation() - row.truth.translation()).norm();
-      const double eo = (row.odo.translation() - row.truth.translation()).norm();
-      se += e * e;
-      so += eo * eo;
-      max_pos = std::max(max_pos, e);
-      max_head = std::max(max_head, std::abs(wrap_pi(row.est.th_rad - row.truth.th_rad)));
-      layers.true_path.push_back(row.truth.translation());
+  std::vector<io::TrajectoryRow> rows;  // the last pass only
+  bool traj_ok = true;
+  if (final_pass && spill_ != nullptr && std::fflush(spill_) == 0 && std::fseek(spill_, 0, SEEK_SET) == 0) {
+    const Pose2 T_map_odom = start_pose_ * traj_first_.odo.inverse();
+    rows.reserve(traj_n_);
+    est_path.reserve(traj_n_);
+    layers.estimated_path.clear();
+    layers.odometry_path.clear();
+    layers.true_path.clear();
+    se = so = max_pos = max_head = 0.0;
+    TrajRecord r;
+    Vec2 kept{0.0, 0.0};
+    for (std::size_t i = 0; i < traj_n_ && std::fread(&r, sizeof r, 1, spill_) == 1; ++i) {
+      const Pose2 est = cfg_.graph.enabled && i < graph_->scan_count() ? graph_->corrected_pose(i) : r.msg.est;
+      const io::TrajectoryRow row = row_of(r, T_map_odom, est);
+      if (sim) {
+        const double e = (row.est.translation() - row.truth.translation()).norm();
+        const double eo = (row.odo.translation() - row.truth.translation()).norm();
+        se += e * e;
+        so += eo * eo;
+        max_pos = std::max(max_pos, e);
+        max_head = std::max(max_head, std::abs(wrap_pi(row.est.th_rad - row.truth.th_rad)));
+      }
+      if (i == 0 || (row.est.translation() - kept).norm() >= kSvgPathStep_m) {
+        kept = row.est.translation();
+        layers.estimated_path.push_back(row.est.translation());
+        layers.odometry_path.push_back(row.odo.translation());
+        if (sim) layers.true_path.push_back(row.truth.translation());
+      }
+      est_path.push_back(row.est);
+      rows.push_back(row);
     }
-    layers.estimated_path.push_back(row.est.translation());
-    layers.odometry_path.push_back(row.odo.translation());
-    est_path.push_back(row.est);
-    lat.push_back(t.latency_us);
-    rows_.push_back(row);
+    traj_ok = rows.size() == traj_n_;
+    if (traj_ok)
+      traj_ok = atomic_write(out_ / "trajectory.csv", [&](const fs::path& p, std::string& e) { return io::write_trajectory_csv(p, rows, e); }, err);
+    if (traj_ok) csv_started_ = false;  // rewritten whole
+  }
+  if (!final_pass || rows.size() != traj_n_) {
+    // The run goes on (or its spill was lost): what came since the last refresh is appended.
+    if (final_pass) rows.clear();
+    traj_ok = append_trajectory(err);
   }
   std::vector<io::MapSpline> splines;
   if (final_pass) {
@@ -1403,7 +1516,7 @@ void Daemon::write_outputs(bool final_pass) {
     for (const auto& e : world_->elements()) layers.world_walls.push_back(e.outline);
   layers.title = std::string("splamd ") + (opt_.mode == Mode::kSim ? "--sim" : opt_.mode == Mode::kReplay ? "--replay" : "") +
                  (world_ ? " " + world_->name() : "");
-  bool ok = atomic_write(out_ / "trajectory.csv", [&](const fs::path& p, std::string& e) { return io::write_trajectory_csv(p, rows_, e); }, err) &&
+  bool ok = traj_ok &&
             atomic_write(out_ / "map.json", [&](const fs::path& p, std::string& e) { return io::write_map_json(p, splines, e); }, err) &&
             atomic_write(out_ / "map.svg", [&](const fs::path& p, std::string& e) { return io::write_map_svg(p, splines, layers, e); }, err);
   if (ok && final_pass) ok = io::write_occupancy_map(out_ / "map", splines, est_path, {}, err);
@@ -1412,16 +1525,17 @@ void Daemon::write_outputs(bool final_pass) {
   sm.mode = opt_.mode == Mode::kLive ? "live" : opt_.mode == Mode::kSim ? "sim" : "replay";
   sm.input = opt_.mode == Mode::kSim ? opt_.world : opt_.mode == Mode::kReplay ? opt_.replay_file
                                                    : cfg_.serial.arcos.path + " " + cfg_.serial.scip.path;
-  sm.scans = traj_.size();
-  sm.duration_s = traj_.empty() ? 0.0 : rows_.back().t_s - rows_.front().t_s;
+  sm.scans = traj_n_;
+  sm.duration_s = traj_n_ == 0 ? 0.0 : static_cast<double>(traj_last_.stamp_ns - traj_first_.stamp_ns) * 1e-9;
   sm.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0_).count();
-  sm.features = traj_.empty() ? 0 : traj_.back().features;
+  sm.features = traj_n_ == 0 ? 0 : traj_last_.features;
   PlannerMsg pm;
   const bool have_pm = planner_box_.read_latest(pm);
   sm.srt_nodes = have_pm ? pm.nodes : 0;
   // A soak's measure: the per-scan pipeline's first and last 10 minutes (6 000 scans at 10 Hz),
   // taken before percentiles() sorts them, and the resident memory every 60 s.
   constexpr std::size_t kTenMinutes = 6000;
+  std::vector<double> lat(traj_latency_us_.begin(), traj_latency_us_.end());
   if (lat.size() >= 2 * kTenMinutes) {
     std::vector<double> first(lat.begin(), lat.begin() + kTenMinutes), last(lat.end() - kTenMinutes, lat.end());
     const io::Percentiles pf = io::percentiles(first), pl = io::percentiles(last);
@@ -1439,10 +1553,13 @@ void Daemon::write_outputs(bool final_pass) {
   e2e.assign(latency_e2e_us_.begin(), latency_e2e_us_.begin() + static_cast<std::ptrdiff_t>(ne));
   const io::Percentiles pe = io::percentiles(e2e);
   sm.extra["latency_e2e_us"] = io::percentiles_json(pe);
-  double distance = 0.0;
-  for (std::size_t i = 1; i < rows_.size(); ++i) distance += (rows_[i].est.translation() - rows_[i - 1].est.translation()).norm();
+  double distance = traj_est_m_;  // online; the corrected path's on the last pass
+  if (!rows.empty()) {
+    distance = 0.0;
+    for (std::size_t i = 1; i < rows.size(); ++i) distance += (rows[i].est.translation() - rows[i - 1].est.translation()).norm();
+  }
   sm.distance_m = sim ? devices_->distance_m() : distance;
-  const double n = std::max<double>(1.0, static_cast<double>(rows_.size()));
+  const double n = std::max<double>(1.0, static_cast<double>(traj_n_));
   if (sim) {
     sm.extra["coverage"] = devices_->coverage();
     sm.extra["ate_rmse_m"] = std::sqrt(se / n);
@@ -1451,7 +1568,7 @@ void Daemon::write_outputs(bool final_pass) {
     sm.extra["max_heading_err_deg"] = max_head * 180.0 / std::numbers::pi;
     sm.extra["collisions"] = devices_->collisions();
     // The pose the controller steered by (the estimate dead-reckoned to the control step).
-    std::vector<double> ce = control_pose_err_m_;
+    std::vector<double> ce(control_pose_err_m_.begin(), control_pose_err_m_.end());
     const io::Percentiles pc = io::percentiles(ce);
     sm.extra["control_pose_error_m"] = io::percentiles_json(pc);
     sm.extra["time_to_95_s"] = devices_->time_to_95_s();
@@ -1459,7 +1576,7 @@ void Daemon::write_outputs(bool final_pass) {
     sm.extra["seed"] = opt_.seed;
   }
   sm.extra["exploration_complete"] = have_pm && pm.complete;
-  if (sim) kidnap_summary(sm.extra, final_pass);
+  if (sim) kidnap_summary(sm.extra, rows, final_pass);
   else io::set_no_kidnaps(sm.extra);
   sm.extra["loop_closures"] = final_pass ? graph_->loop_edges() : 0;
   sm.extra["graph_optimizations"] = final_pass ? graph_->optimizations() : 0;  // applied
@@ -1469,8 +1586,7 @@ void Daemon::write_outputs(bool final_pass) {
   sm.extra["deadline_misses"] = {{"control", control_deadline_misses_.load()},
                                  {"localization", localization_deadline_misses_.load()}};
   sm.extra["odometry_extrapolated_scans"] = odom_extrapolated_.load();
-  std::vector<double> waits;
-  for (const TrajMsg& t : traj_) waits.push_back(t.odom_wait_ms);
+  std::vector<double> waits(traj_odom_wait_ms_.begin(), traj_odom_wait_ms_.end());
   const io::Percentiles pw = io::percentiles(waits);
   sm.extra["odometry_wait_ms"] = io::percentiles_json(pw);
   sm.extra["dropped_scans"] = dropped_scans_.load() + scan_ring_.dropped();
@@ -1480,7 +1596,7 @@ void Daemon::write_outputs(bool final_pass) {
   (void)scip_stats_box_.read_latest(us);
   sm.extra["links"] = {{"arcos", {{"bad_checksums", as.bad_checksums}, {"junk_bytes", as.junk_bytes},
                                   {"link_losses", as.link_losses}, {"reconnects", as.reconnects},
-                                  {"implausible_sips", as.implausible_sips}}},
+                                  {"implausible_sips", as.implausible_sips}, {"enable_retries", as.enable_retries}}},
                        {"scip", {{"bad_frames", us.bad_frames}, {"disconnects", us.disconnects},
                                  {"reconnects", us.reconnects}, {"recoveries", us.recoveries}}}};
   if (devices_ && final_pass) {
@@ -1508,7 +1624,7 @@ void Daemon::write_outputs(bool final_pass) {
     }
     sm.extra["stalls"] = stalls;
   }
-  sm.extra["matched_mean"] = static_cast<double>(matched_sum) / n;
+  sm.extra["matched_mean"] = static_cast<double>(traj_matched_) / n;
   sm.extra["speed"] = opt_.speed;
   sm.extra["config"] = opt_.config_file.string();
   sm.extra["ended_by"] = shutdown_reason_;
@@ -1527,7 +1643,7 @@ void Daemon::write_outputs(bool final_pass) {
   }
 }
 
-void Daemon::kidnap_summary(nlohmann::json& extra, bool final_pass) const {
+void Daemon::kidnap_summary(nlohmann::json& extra, const std::vector<io::TrajectoryRow>& rows, bool final_pass) const {
   const std::vector<hil::sim::KidnapRecord> kid = devices_->kidnaps();
   const int n_lost = std::min(n_lost_.load(std::memory_order_acquire), kMaxLossEvents);
   std::vector<double> detection(kid.size(), -1.0), reloc(kid.size(), -1.0);
@@ -1538,7 +1654,7 @@ void Daemon::kidnap_summary(nlohmann::json& extra, bool final_pass) const {
     // Back: the first scan within 0.3 m and 5 deg of the truth after one that was not (the scans
     // swept before the kidnap are still where the robot was).
     bool off = false;
-    for (const io::TrajectoryRow& row : rows_) {
+    for (const io::TrajectoryRow& row : rows) {
       if (row.t_s < tk || row.t_s >= tk1) continue;
       const bool near = (row.est.translation() - row.truth.translation()).norm() <= 0.3 &&
                         std::abs(wrap_pi(row.est.th_rad - row.truth.th_rad)) <= 5.0 * std::numbers::pi / 180.0;
@@ -1678,7 +1794,14 @@ int Daemon::prepare() {
   loc_scan_ = std::make_unique<ScanMsg>();
   latency_us_.assign(kLatencyCapacity, 0.0f);
   latency_e2e_us_.assign(kLatencyCapacity, 0.0f);
-  traj_.reserve(1 << 16);
+  traj_new_.reserve(1 << 13);
+  traj_latency_us_.reserve(1 << 16);
+  traj_odom_wait_ms_.reserve(1 << 16);
+  spill_ = std::tmpfile();
+  if (spill_ == nullptr) {
+    std::fprintf(stderr, "splamd: cannot open a temporary file for the trajectory: %s\n", std::strerror(errno));
+    return kExitConfig;
+  }
   arcos_tap_ = std::make_unique<RecordTap>(arcos_rec_ring_, *domain_, record::Stream::kArcosRx, record::Stream::kArcosTx);
   scip_tap_ = std::make_unique<RecordTap>(scip_rec_ring_, *domain_, record::Stream::kScipRx, record::Stream::kScipTx);
   if (!opt_.record_file.empty()) {

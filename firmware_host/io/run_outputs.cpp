@@ -76,26 +76,30 @@ void TrajectoryRow::set_time_text(const char* text) {
   t_text[n] = '\0';
 }
 
+bool write_trajectory_header(std::FILE* f) {
+  return std::fputs("t,est_x,est_y,est_th,odo_x,odo_y,odo_th,true_x,true_y,true_th,matched,quality\n", f) >= 0;
+}
+
+bool write_trajectory_row(std::FILE* f, const TrajectoryRow& r) {
+  char est[96], odo[96], tru[96];
+  fmt_pose(est, sizeof est, r.est);
+  fmt_pose(odo, sizeof odo, r.odo);
+  if (r.has_truth)
+    fmt_pose(tru, sizeof tru, r.truth);
+  else
+    std::strcpy(tru, ",,");
+  if (r.t_text[0] != '\0') return std::fprintf(f, "%s,%s,%s,%s,%d,%.4f\n", r.t_text.data(), est, odo, tru, r.matched, r.quality) > 0;
+  return std::fprintf(f, "%.6f,%s,%s,%s,%d,%.4f\n", r.t_s, est, odo, tru, r.matched, r.quality) > 0;
+}
+
 bool write_trajectory_csv(const fs::path& path, const std::vector<TrajectoryRow>& rows, std::string& error) {
   std::FILE* f = std::fopen(path.c_str(), "w");
   if (f == nullptr) {
     error = open_error(path);
     return false;
   }
-  std::fputs("t,est_x,est_y,est_th,odo_x,odo_y,odo_th,true_x,true_y,true_th,matched,quality\n", f);
-  char est[96], odo[96], tru[96];
-  for (const TrajectoryRow& r : rows) {
-    fmt_pose(est, sizeof est, r.est);
-    fmt_pose(odo, sizeof odo, r.odo);
-    if (r.has_truth)
-      fmt_pose(tru, sizeof tru, r.truth);
-    else
-      std::strcpy(tru, ",,");
-    if (r.t_text[0] != '\0')
-      std::fprintf(f, "%s,%s,%s,%s,%d,%.4f\n", r.t_text.data(), est, odo, tru, r.matched, r.quality);
-    else
-      std::fprintf(f, "%.6f,%s,%s,%s,%d,%.4f\n", r.t_s, est, odo, tru, r.matched, r.quality);
-  }
+  write_trajectory_header(f);
+  for (const TrajectoryRow& r : rows) write_trajectory_row(f, r);
   const bool ok = std::ferror(f) == 0;
   if (std::fclose(f) != 0 || !ok) {
     error = open_error(path);

@@ -46,6 +46,9 @@ struct TrajectoryRow {
 
 bool write_trajectory_csv(const std::filesystem::path& path, const std::vector<TrajectoryRow>& rows,
                           std::string& error);
+/// trajectory.csv piece by piece (a daemon appends its rows as they come): false on a write error.
+bool write_trajectory_header(std::FILE* f);
+bool write_trajectory_row(std::FILE* f, const TrajectoryRow& r);
 bool write_map_json(const std::filesystem::path& path, const std::vector<MapSpline>& splines, std::string& error);
 
 struct SvgLayers {

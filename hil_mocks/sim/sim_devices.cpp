@@ -71,7 +71,7 @@ SimDevices::SimDevices(const World& world, const SimDevicesConfig& config, rt::T
   t0_ns_ = domain.now_ns();
   robot_now_ns_ = t0_ns_;
   history_.add(domain.now_ns(), world.start());
-  truth_.reserve(1 << 20);
+  truth_.reserve(2 * kTruthKept);
   truth_.push_back({domain.now_ns(), world.start()});
   arcos_pty_.attach(&domain);
   scip_pty_.attach(&domain);
@@ -206,6 +206,9 @@ void SimDevices::step_to(rt::TimeNs t_ns) {
     distance_m_ += (tel.true_pose.translation() - last.translation()).norm();
     if (truth_.back().t_ns == t_ns) truth_.back().pose = tel.true_pose;  // a kidnap's sample at t
     else truth_.push_back({t_ns, tel.true_pose});
+    // The daemon takes the truth at each scan as it drains it: a window is enough, and memory
+    // stays flat over a long run.
+    if (truth_.size() >= 2 * kTruthKept) truth_.erase(truth_.begin(), truth_.end() - kTruthKept);
     // A contact: the disk on a wall, or the emulator's own bumper (between two samples).
     const bool touching = world_.disk_collides(tel.true_pose.translation()) || tel.bumped;
     if (touching && !contact_) ++collisions_;
@@ -294,10 +297,6 @@ core::Pose2 SimDevices::true_pose_at(rt::TimeNs t_ns) const {
   return core::interpolate(a.pose, b.pose, f);
 }
 
-std::vector<TruthSample> SimDevices::truth() const {
-  std::lock_guard<std::mutex> lk(mu_);
-  return truth_;
-}
 
 double SimDevices::time_to_95_s() const {
   std::lock_guard<std::mutex> lk(mu_);

@@ -116,9 +116,10 @@ class SimDevices {
     stop_.store(true, std::memory_order_release);
   }
 
-  // The truth; safe from any thread.
+  // The truth; safe from any thread. The true pose is kept at every tick for the last
+  // kTruthKept ticks at least (100 s at 10 ms): older times give the oldest kept.
+  static constexpr std::size_t kTruthKept = 10000;
   core::Pose2 true_pose_at(rt::TimeNs t_ns) const;
-  std::vector<TruthSample> truth() const;
   double coverage() const;
   int collisions() const;
   double distance_m() const;
