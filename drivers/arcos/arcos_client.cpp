@@ -14,6 +14,8 @@ constexpr double kDegToRad = std::numbers::pi / 180.0;
 // as is 300 deg/s): the bound of a plausible odometry step whatever the command clamps say.
 constexpr double kFastestP3dx_mps = 1.5;
 constexpr double kFastestP3dxTurn_dps = 300.0;
+constexpr TimeNs kEnableConfirmNs = 1000 * kMs;  // a session's ENABLE confirmed within this ...
+constexpr TimeNs kEnableRetryNs = 200 * kMs;     // ... sent again this often until its SIPs show it
 }  // namespace
 
 std::optional<std::string_view> p3dx_family_base(std::string_view subclass) {
@@ -328,6 +330,8 @@ void ArcosClient::on_handshake_packet(const Packet& p, TimeNs now_ns) {
       }
       have_first_sip_ = false;  // the new session's counters start the unwrap afresh
       sent_once_ = false;
+      enable_confirm_until_ns_ = params_.enable_motors ? now_ns + kEnableConfirmNs : 0;
+      last_enable_tx_ns_ = now_ns;
       stats_.last_sip_ns = now_ns;
       on_packet(p, now_ns);
       if (params_.autobaud && params_.switch_to_baud > port_.baud()) {
@@ -564,6 +568,18 @@ void ArcosClient::write_output(TimeNs now_ns) {
       stall_latch_ns_ = -1;
     } else {
       v = w = 0.0;
+    }
+  }
+  if (enable_confirm_until_ns_ > 0) {
+    if (now_ns >= enable_confirm_until_ns_) {
+      enable_confirm_until_ns_ = 0;
+    } else if (!robot_.motors_enabled && now_ns - last_enable_tx_ns_ >= kEnableRetryNs) {
+      if (!send_int(Cmd::kEnable, 1)) {
+        lose_link(now_ns);
+        return;
+      }
+      ++stats_.enable_retries;
+      last_enable_tx_ns_ = now_ns;
     }
   }
   // A change the wire cannot carry (VEL in mm/s, RVEL in deg/s) is not sent again: at 9600 baud

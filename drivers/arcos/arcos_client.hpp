@@ -95,6 +95,7 @@ struct ClientStats {
   std::uint64_t implausible_sips = 0;  // good checksum, but a step the robot cannot have driven: dropped
   std::uint64_t bytes_tx = 0, frames_tx = 0, pulses_tx = 0, commands_tx = 0;
   std::uint64_t handshake_restarts = 0, link_losses = 0, reconnects = 0, port_open_failures = 0;
+  std::uint64_t enable_retries = 0;  // ENABLE sent again: the session's SIPs still showed the motors off
   TimeNs last_sip_ns = 0;
   TimeNs link_lost_at_ns = 0;       // when loss was declared
   TimeNs reconnected_at_ns = 0;     // when the first SIP of the new session came
@@ -190,6 +191,11 @@ class ArcosClient {
 
   // Odometry: counters unwrapped per session, mapped into a continuous frame by session_offset_.
   bool have_first_sip_ = false;
+  // The session's ENABLE is confirmed by its SIPs: on a noisy line the one sent with OPEN can be
+  // lost, and the robot would stand with its motors off. In the session's first second a SIP
+  // with the motors off has it sent again (every 200 ms); later, motors off is the robot's own
+  // button, and stays so.
+  TimeNs enable_confirm_until_ns_ = 0, last_enable_tx_ns_ = 0;
   bool have_raw_ = false;  // a SIP's counters seen in an earlier session (continuity across them)
   std::uint16_t last_x_raw_ = 0, last_y_raw_ = 0;
   std::int16_t last_th_raw_ = 0;

@@ -671,3 +671,23 @@ TEST_CASE("p3dx hil: the client sets the robot's ramps, so a stop is as short as
   // 0.5 m/s at 0.8 m/s^2: 0.625 s, plus a tick and the line (the firmware's 0.3 m/s^2: 1.67 s).
   CHECK(static_cast<double>(rig.now - t_stop) * 1e-9 < 0.8);
 }
+
+TEST_CASE("p3dx hil: a session's ENABLE is confirmed by its SIPs, sent again in its first second, never later",
+          "[hil][p3dx]") {
+  Rig rig({}, client_params());
+  REQUIRE(rig.run_until([&] { return rig.client.state() == arcos::ClientState::kActive; }, 3000));
+  SECTION("motors off at the session's start (its ENABLE lost on a noisy line): enabled again") {
+    rig.emu.press_motors_button();
+    REQUIRE(rig.run_until([&] { return !rig.client.robot().motors_enabled; }, 300));
+    CHECK(rig.run_until([&] { return rig.client.robot().motors_enabled; }, 800));
+    CHECK(rig.client.stats().enable_retries >= 1);
+  }
+  SECTION("motors off later (the robot's own button): left off") {
+    rig.run_ms(1200);
+    REQUIRE(rig.client.robot().motors_enabled);
+    rig.emu.press_motors_button();
+    rig.run_ms(1500);
+    CHECK_FALSE(rig.client.robot().motors_enabled);
+    CHECK(rig.client.stats().enable_retries == 0);
+  }
+}
