@@ -33,6 +33,7 @@
 #include "firmware_host/config/config.hpp"
 #include "firmware_host/daemon/ctl_socket.hpp"
 #include "firmware_host/daemon/messages.hpp"
+#include "firmware_host/daemon/motors_watch.hpp"
 #include "firmware_host/daemon/replay_feeder.hpp"
 #include "firmware_host/daemon/sd_notify.hpp"
 #include "firmware_host/io/map_export.hpp"
@@ -395,8 +396,7 @@ void Daemon::arcos_thread() {
   bool control_late = false;
   bool counting = false;
   std::uint64_t a0 = 0;
-  bool was_enabled = false;
-  std::uint32_t session_seen = 0;
+  MotorsButtonWatch motors_watch;
   while (!shutting_down()) {
     rt::WaitSpec w;
     w.deadline_ns = next;
@@ -459,17 +459,11 @@ void Daemon::arcos_thread() {
       for (std::size_t k = 0; k < m.sonar_range_m.size() && k < rs.sonar_range_m.size(); ++k)
         m.sonar_range_m[k] = rs.sonar_range_m[k];
       robot_box_.write(m);
-      // Motors turned off from the robot (its stop button): held until `splamd ctl resume`. Only
-      // within a session: a new one (a reconnect) starts with them off until its ENABLE acts.
-      if (rs.session != session_seen) {
-        session_seen = rs.session;
-        was_enabled = false;
-      }
-      if (was_enabled && !rs.motors_enabled && !held_by_robot_.load()) {
+      // Motors turned off from the robot (its stop button): held until `splamd ctl resume`.
+      if (motors_watch.on_sip(rs.session, rs.motors_enabled) && !held_by_robot_.load()) {
         held_by_robot_.store(true);
         event("the robot's motors were disabled on the robot: holding still until `splamd ctl resume`");
       }
-      was_enabled = rs.motors_enabled;
     }
     const std::uint32_t ev = client.take_events();
     if (ev & drivers::arcos::kEventConnected) event("p3dx: connected (%s)", client.identity().subclass.c_str());
