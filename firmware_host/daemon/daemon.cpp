@@ -1557,6 +1557,7 @@ void Daemon::write_outputs(bool final_pass) {
   if (sim) {
     sm.extra["coverage"] = devices_->coverage();
     sm.extra["ate_rmse_m"] = std::sqrt(se / n);
+    sm.extra["online_ate_rmse_m"] = std::sqrt(traj_se_ / n);  // the estimate as it was at each scan
     sm.extra["odom_ate_rmse_m"] = std::sqrt(so / n);
     sm.extra["max_pos_err_m"] = max_pos;
     sm.extra["max_heading_err_deg"] = max_head * 180.0 / std::numbers::pi;
