@@ -300,6 +300,14 @@ class Daemon {
     TrajMsg msg;
     Pose2 truth;  // --sim: the true pose at the scan's stamp
   };
+  /// The trajectory's figures and map.svg's thinned paths, a scan at a time.
+  struct TrajFigures {
+    double se = 0.0, so = 0.0, max_pos = 0.0, max_head = 0.0;  // against the truth (--sim)
+    io::SvgLayers paths;  // a point every kSvgPathStep_m of estimated travel
+    Vec2 kept{0.0, 0.0};
+    std::size_t n = 0;
+    void add(const Pose2& est, const Pose2& odo, const Pose2* truth);
+  };
   void take_trajectory(const TrajMsg& tm);
   bool append_trajectory(std::string& err);
   io::TrajectoryRow row_of(const TrajRecord& r, const Pose2& T_map_odom, const Pose2& est) const;
@@ -308,10 +316,9 @@ class Daemon {
   std::size_t traj_n_ = 0;
   TrajMsg traj_first_{}, traj_last_{};
   std::vector<float> traj_latency_us_, traj_odom_wait_ms_;
-  double traj_se_ = 0.0, traj_so_ = 0.0, traj_max_pos_ = 0.0, traj_max_head_ = 0.0, traj_est_m_ = 0.0;
+  TrajFigures traj_online_;  // the estimate as it was at each scan
+  double traj_est_m_ = 0.0;
   long long traj_matched_ = 0;
-  io::SvgLayers traj_paths_;  // thinned: a point every kSvgPathStep_m of estimated travel
-  Vec2 traj_kept_{0.0, 0.0};
   bool csv_started_ = false;
   long csv_good_bytes_ = 0;  // trajectory.csv up to its last whole append
   std::unique_ptr<MapSnapshot> snap_;
@@ -1278,20 +1285,23 @@ void Daemon::take_trajectory(const TrajMsg& tm) {
   traj_latency_us_.push_back(tm.latency_us);
   traj_odom_wait_ms_.push_back(tm.odom_wait_ms);
   traj_matched_ += tm.matched;
-  const Pose2 odo = T_map_odom * tm.odo;
-  if (sim) {
-    const double e = (tm.est.translation() - r.truth.translation()).norm();
-    const double eo = (odo.translation() - r.truth.translation()).norm();
-    traj_se_ += e * e;
-    traj_so_ += eo * eo;
-    traj_max_pos_ = std::max(traj_max_pos_, e);
-    traj_max_head_ = std::max(traj_max_head_, std::abs(wrap_pi(tm.est.th_rad - r.truth.th_rad)));
+  traj_online_.add(tm.est, T_map_odom * tm.odo, sim ? &r.truth : nullptr);
+}
+
+void Daemon::TrajFigures::add(const Pose2& est, const Pose2& odo, const Pose2* truth) {
+  if (truth != nullptr) {
+    const double e = (est.translation() - truth->translation()).norm();
+    const double eo = (odo.translation() - truth->translation()).norm();
+    se += e * e;
+    so += eo * eo;
+    max_pos = std::max(max_pos, e);
+    max_head = std::max(max_head, std::abs(wrap_pi(est.th_rad - truth->th_rad)));
   }
-  if (traj_n_ == 1 || (tm.est.translation() - traj_kept_).norm() >= kSvgPathStep_m) {
-    traj_kept_ = tm.est.translation();
-    traj_paths_.estimated_path.push_back(tm.est.translation());
-    traj_paths_.odometry_path.push_back(odo.translation());
-    if (sim) traj_paths_.true_path.push_back(r.truth.translation());
+  if (n++ == 0 || (est.translation() - kept).norm() >= kSvgPathStep_m) {
+    kept = est.translation();
+    paths.estimated_path.push_back(est.translation());
+    paths.odometry_path.push_back(odo.translation());
+    if (truth != nullptr) paths.true_path.push_back(truth->translation());
   }
 }
 
@@ -1449,8 +1459,8 @@ void Daemon::write_outputs(bool final_pass) {
   const bool sim = devices_ != nullptr;
   // The run's figures: the online estimate's, kept as the scans came; the last pass reads the
   // spilled records back and takes the pose graph's corrections (the ATE after loop closure).
-  double se = traj_se_, so = traj_so_, max_pos = traj_max_pos_, max_head = traj_max_head_;
-  io::SvgLayers layers = traj_paths_;
+  TrajFigures fig_final;
+  const TrajFigures* fig = &traj_online_;
   std::vector<Pose2> est_path;
   std::vector<io::TrajectoryRow> rows;  // the last pass only
   bool traj_ok = true;
@@ -1458,33 +1468,16 @@ void Daemon::write_outputs(bool final_pass) {
     const Pose2 T_map_odom = start_pose_ * traj_first_.odo.inverse();
     rows.reserve(traj_n_);
     est_path.reserve(traj_n_);
-    layers.estimated_path.clear();
-    layers.odometry_path.clear();
-    layers.true_path.clear();
-    se = so = max_pos = max_head = 0.0;
     TrajRecord r;
-    Vec2 kept{0.0, 0.0};
     for (std::size_t i = 0; i < traj_n_ && std::fread(&r, sizeof r, 1, spill_) == 1; ++i) {
       const Pose2 est = cfg_.graph.enabled && i < graph_->scan_count() ? graph_->corrected_pose(i) : r.msg.est;
       const io::TrajectoryRow row = row_of(r, T_map_odom, est);
-      if (sim) {
-        const double e = (row.est.translation() - row.truth.translation()).norm();
-        const double eo = (row.odo.translation() - row.truth.translation()).norm();
-        se += e * e;
-        so += eo * eo;
-        max_pos = std::max(max_pos, e);
-        max_head = std::max(max_head, std::abs(wrap_pi(row.est.th_rad - row.truth.th_rad)));
-      }
-      if (i == 0 || (row.est.translation() - kept).norm() >= kSvgPathStep_m) {
-        kept = row.est.translation();
-        layers.estimated_path.push_back(row.est.translation());
-        layers.odometry_path.push_back(row.odo.translation());
-        if (sim) layers.true_path.push_back(row.truth.translation());
-      }
+      fig_final.add(row.est, row.odo, sim ? &row.truth : nullptr);
       est_path.push_back(row.est);
       rows.push_back(row);
     }
     traj_ok = rows.size() == traj_n_;
+    if (traj_ok) fig = &fig_final;
     if (traj_ok)
       traj_ok = atomic_write(out_ / "trajectory.csv", [&](const fs::path& p, std::string& e) { return io::write_trajectory_csv(p, rows, e); }, err);
     if (traj_ok) csv_started_ = false;  // rewritten whole
@@ -1494,6 +1487,7 @@ void Daemon::write_outputs(bool final_pass) {
     if (final_pass) rows.clear();
     traj_ok = append_trajectory(err);
   }
+  io::SvgLayers layers = fig->paths;
   std::vector<io::MapSpline> splines;
   if (final_pass) {
     splines = io::export_map(loc_->map());
@@ -1556,11 +1550,11 @@ void Daemon::write_outputs(bool final_pass) {
   const double n = std::max<double>(1.0, static_cast<double>(traj_n_));
   if (sim) {
     sm.extra["coverage"] = devices_->coverage();
-    sm.extra["ate_rmse_m"] = std::sqrt(se / n);
-    sm.extra["online_ate_rmse_m"] = std::sqrt(traj_se_ / n);  // the estimate as it was at each scan
-    sm.extra["odom_ate_rmse_m"] = std::sqrt(so / n);
-    sm.extra["max_pos_err_m"] = max_pos;
-    sm.extra["max_heading_err_deg"] = max_head * 180.0 / std::numbers::pi;
+    sm.extra["ate_rmse_m"] = std::sqrt(fig->se / n);
+    sm.extra["online_ate_rmse_m"] = std::sqrt(traj_online_.se / n);  // the estimate as it was at each scan
+    sm.extra["odom_ate_rmse_m"] = std::sqrt(fig->so / n);
+    sm.extra["max_pos_err_m"] = fig->max_pos;
+    sm.extra["max_heading_err_deg"] = fig->max_head * 180.0 / std::numbers::pi;
     sm.extra["collisions"] = devices_->collisions();
     // The pose the controller steered by (the estimate dead-reckoned to the control step).
     std::vector<double> ce(control_pose_err_m_.begin(), control_pose_err_m_.end());
