@@ -143,6 +143,32 @@ TEST_CASE("splamd --sim: SIGTERM while moving stops the robot, disables its moto
   fs::remove_all(d);
 }
 
+TEST_CASE("splamd --sim killed mid-run: trajectory.csv holds whole rows up to its last refresh") {
+  // trajectory.csv is appended at each 5 s refresh (a wall-clock period) and rewritten only at the
+  // end: a run that dies leaves the rows of its refreshes, each line whole, in scan order.
+  const fs::path d = fresh_dir("sigkill");
+  const pid_t pid = spawn({"--sim", "--speed", "4", "--quiet", "--out", (d / "out").string()}, d / "log");
+  std::this_thread::sleep_for(std::chrono::seconds(12));  // two refreshes at least, with margin
+  ::kill(pid, SIGKILL);
+  wait_exit(pid);
+  std::istringstream in(slurp(d / "out" / "trajectory.csv"));
+  std::string line;
+  REQUIRE(std::getline(in, line));
+  CHECK(line.rfind("t,est_x,est_y,est_th,", 0) == 0);
+  int rows = 0;
+  double last_t = -1.0;
+  while (std::getline(in, line)) {
+    INFO(line);
+    CHECK(std::count(line.begin(), line.end(), ',') == 11);
+    const double t = std::stod(line.substr(0, line.find(',')));
+    CHECK(t > last_t);
+    last_t = t;
+    ++rows;
+  }
+  CHECK(rows >= 40);  // 4 s of robot time at least, even on a loaded machine
+  fs::remove_all(d);
+}
+
 TEST_CASE("splamd ctl: pause stops the robot, resume goes on") {
   const fs::path d = fresh_dir("ctl");
   const fs::path out = d / "out";
@@ -337,7 +363,7 @@ TEST_CASE("splamd on the robot with no devices: waits for them, runs unprivilege
   fs::remove_all(d);
 }
 
-TEST_CASE("splamd --sim explores corridors through the real drivers: coverage, ATE, no collision, no allocation") {
+TEST_CASE("splamd --sim explores corridors through the real drivers: coverage, ATE, no collision, no allocation", "[long]") {
   // The issue's limits for the whole exploration of the default world at full speed (about 70 s).
   const fs::path d = fresh_dir("corridors");
   REQUIRE(run({"--sim", "--quiet", "--out", (d / "out").string()}, d / "log") == 0);
