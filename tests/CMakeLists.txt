@@ -22,6 +22,14 @@ foreach(f ${test_srcs})
 endforeach()
 list(REMOVE_DUPLICATES test_dirs)
 
+# Under sanitizers (make test SANITIZE=1 or TSAN=1) two kinds are left out, run by the plain
+# build's make test: [long], whole explorations of minutes, and [paced], wall-clock runs at a
+# --speed a sanitized build cannot keep up with.
+set(test_spec "")
+if(SPLAM_SANITIZE)
+  set(test_spec "~[.]~[long]~[paced]")  # an exclusion alone would pick the hidden [.] tests too
+endif()
+
 foreach(d ${test_dirs})
   file(RELATIVE_PATH rel ${CMAKE_CURRENT_SOURCE_DIR} ${d})
   string(REPLACE "/" "_" name ${rel})
@@ -33,6 +41,7 @@ foreach(d ${test_dirs})
     splam_host splam_hil splam_drivers splam_rt splam_core)
   add_dependencies(test_${name} splam_config_copy)
   catch_discover_tests(test_${name}
+    TEST_SPEC ${test_spec}
     TEST_PREFIX "${rel}: "
     PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 600 LABELS "${label}"
     EXTRA_ARGS --warn NoAssertions)

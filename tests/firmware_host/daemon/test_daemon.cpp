@@ -121,8 +121,11 @@ TEST_CASE("splamd --record then --replay: the replayed estimate is bit-identical
 
 TEST_CASE("splamd --sim: SIGTERM while moving stops the robot, disables its motors and exits 0") {
   const fs::path d = fresh_dir("sigterm");
-  // Paced at 4x real time so the signal lands while the robot drives.
+  // Paced at 4x real time so the signal lands while the robot drives: 6 s after the P3DX is
+  // connected (a sanitized build takes seconds to start; its signal handler is not in yet).
   const pid_t pid = spawn({"--sim", "--speed", "4", "--quiet", "--out", (d / "out").string()}, d / "log");
+  for (int i = 0; i < 600 && slurp(d / "out" / "events.log").find("p3dx: connected") == std::string::npos; ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
   std::this_thread::sleep_for(std::chrono::seconds(6));
   const auto t0 = std::chrono::steady_clock::now();
   ::kill(pid, SIGTERM);
@@ -148,6 +151,8 @@ TEST_CASE("splamd --sim killed mid-run: trajectory.csv holds whole rows up to it
   // end: a run that dies leaves the rows of its refreshes, each line whole, in scan order.
   const fs::path d = fresh_dir("sigkill");
   const pid_t pid = spawn({"--sim", "--speed", "4", "--quiet", "--out", (d / "out").string()}, d / "log");
+  for (int i = 0; i < 600 && slurp(d / "out" / "events.log").find("p3dx: connected") == std::string::npos; ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
   std::this_thread::sleep_for(std::chrono::seconds(12));  // two refreshes at least, with margin
   ::kill(pid, SIGKILL);
   wait_exit(pid);
@@ -169,7 +174,7 @@ TEST_CASE("splamd --sim killed mid-run: trajectory.csv holds whole rows up to it
   fs::remove_all(d);
 }
 
-TEST_CASE("splamd ctl: pause stops the robot, resume goes on") {
+TEST_CASE("splamd ctl: pause stops the robot, resume goes on", "[paced]") {
   const fs::path d = fresh_dir("ctl");
   const fs::path out = d / "out";
   const pid_t pid = spawn({"--sim", "--speed", "4", "--duration", "80", "--quiet", "--out", out.string()}, d / "log");
