@@ -315,7 +315,7 @@ class Daemon {
   std::vector<TrajRecord> traj_new_;  // drained since the last append to trajectory.csv
   std::size_t traj_n_ = 0;
   TrajMsg traj_first_{}, traj_last_{};
-  std::vector<float> traj_latency_us_, traj_odom_wait_ms_;
+  std::vector<float> traj_odom_wait_ms_;
   TrajFigures traj_online_;  // the estimate as it was at each scan
   double traj_est_m_ = 0.0;
   long long traj_matched_ = 0;
@@ -1282,7 +1282,6 @@ void Daemon::take_trajectory(const TrajMsg& tm) {
   traj_last_ = tm;
   ++traj_n_;
   traj_new_.push_back(r);
-  traj_latency_us_.push_back(tm.latency_us);
   traj_odom_wait_ms_.push_back(tm.odom_wait_ms);
   traj_matched_ += tm.matched;
   traj_online_.add(tm.est, T_map_odom * tm.odo, sim ? &r.truth : nullptr);
@@ -1523,7 +1522,9 @@ void Daemon::write_outputs(bool final_pass) {
   // A soak's measure: the per-scan pipeline's first and last 10 minutes (6 000 scans at 10 Hz),
   // taken before percentiles() sorts them, and the resident memory every 60 s.
   constexpr std::size_t kTenMinutes = 6000;
-  std::vector<double> lat(traj_latency_us_.begin(), traj_latency_us_.end());
+  // The localization thread's own record of every scan's latency (fixed, allocated at start).
+  std::vector<double> lat(latency_us_.begin(),
+                          latency_us_.begin() + static_cast<std::ptrdiff_t>(std::min(n_latency_.load(), latency_us_.size())));
   if (lat.size() >= 2 * kTenMinutes) {
     std::vector<double> first(lat.begin(), lat.begin() + kTenMinutes), last(lat.end() - kTenMinutes, lat.end());
     const io::Percentiles pf = io::percentiles(first), pl = io::percentiles(last);
@@ -1784,7 +1785,6 @@ int Daemon::prepare() {
   latency_us_.assign(kLatencyCapacity, 0.0f);
   latency_e2e_us_.assign(kLatencyCapacity, 0.0f);
   traj_new_.reserve(1 << 13);
-  traj_latency_us_.reserve(1 << 16);
   traj_odom_wait_ms_.reserve(1 << 16);
   spill_ = std::tmpfile();
   if (spill_ == nullptr) {
