@@ -1,6 +1,5 @@
 #include "firmware_host/daemon/daemon.hpp"
 
-#include <limits>
 #include <unistd.h>
 
 #include <algorithm>
@@ -12,6 +11,7 @@
 #include <cstdarg>
 #include <cstdio>
 #include <fstream>
+#include <limits>
 #include <memory>
 #include <numbers>
 #include <optional>
@@ -1460,19 +1460,16 @@ void Daemon::write_outputs(bool final_pass) {
   // spilled records back and takes the pose graph's corrections (the ATE after loop closure).
   TrajFigures fig_final;
   const TrajFigures* fig = &traj_online_;
-  std::vector<Pose2> est_path;
   std::vector<io::TrajectoryRow> rows;  // the last pass only
   bool traj_ok = true;
   if (final_pass && spill_ != nullptr && std::fflush(spill_) == 0 && std::fseek(spill_, 0, SEEK_SET) == 0) {
     const Pose2 T_map_odom = start_pose_ * traj_first_.odo.inverse();
     rows.reserve(traj_n_);
-    est_path.reserve(traj_n_);
     TrajRecord r;
     for (std::size_t i = 0; i < traj_n_ && std::fread(&r, sizeof r, 1, spill_) == 1; ++i) {
       const Pose2 est = cfg_.graph.enabled && i < graph_->scan_count() ? graph_->corrected_pose(i) : r.msg.est;
       const io::TrajectoryRow row = row_of(r, T_map_odom, est);
       fig_final.add(row.est, row.odo, sim ? &row.truth : nullptr);
-      est_path.push_back(row.est);
       rows.push_back(row);
     }
     traj_ok = rows.size() == traj_n_;
@@ -1506,7 +1503,11 @@ void Daemon::write_outputs(bool final_pass) {
   bool ok = traj_ok &&
             atomic_write(out_ / "map.json", [&](const fs::path& p, std::string& e) { return io::write_map_json(p, splines, e); }, err) &&
             atomic_write(out_ / "map.svg", [&](const fs::path& p, std::string& e) { return io::write_map_svg(p, splines, layers, e); }, err);
-  if (ok && final_pass) ok = io::write_occupancy_map(out_ / "map", splines, est_path, {}, err);
+  if (ok && final_pass) {
+    std::vector<Pose2> est_path(rows.size());
+    std::transform(rows.begin(), rows.end(), est_path.begin(), [](const io::TrajectoryRow& r) { return r.est; });
+    ok = io::write_occupancy_map(out_ / "map", splines, est_path, {}, err);
+  }
 
   io::RunSummary sm;
   sm.mode = opt_.mode == Mode::kLive ? "live" : opt_.mode == Mode::kSim ? "sim" : "replay";
