@@ -33,6 +33,21 @@ using splam::test::wait_exit;
 using splam::test::estimate_columns;
 using splam::test::summary;
 
+namespace {
+
+/// splamd --sim (corridors seed 1) for duration_s with a test-hook stall (THREAD:AT:FOR), its
+/// outputs in dir/out: the summary and the simulated robot's log.
+struct StalledRun {
+  nlohmann::json summary, robot;
+};
+StalledRun run_stalled(const fs::path& dir, const std::string& duration_s, const std::string& stall) {
+  REQUIRE(run({"--sim", "--quiet", "--duration", duration_s, "--stall", stall, "--out", (dir / "out").string()},
+              dir / "log") == 0);
+  return {summary(dir / "out"), nlohmann::json::parse(slurp(dir / "out" / "sim_robot.json"))};
+}
+
+}  // namespace
+
 TEST_CASE("splamd --sim: the run's outputs carry every key of the contract") {
   const fs::path d = fresh_dir("keys");
   REQUIRE(run({"--sim", "--duration", "15", "--quiet", "--out", (d / "out").string()}, d / "log") == 0);
@@ -217,10 +232,7 @@ TEST_CASE("splamd ctl: pause stops the robot, resume goes on", "[paced]") {
 TEST_CASE("splamd --sim: a stalled control thread: the ARCOS thread stops the robot at its deadline") {
   // Corridors seed 1 drives at 0.49 m/s from 7.3 s to 10 s; the control thread does nothing from 8 s.
   const fs::path d = fresh_dir("stall-control");
-  REQUIRE(run({"--sim", "--quiet", "--duration", "10.5", "--stall", "control:8:5", "--out", (d / "out").string()},
-              d / "log") == 0);
-  const nlohmann::json s = summary(d / "out");
-  const nlohmann::json r = nlohmann::json::parse(slurp(d / "out" / "sim_robot.json"));
+  const auto [s, r] = run_stalled(d, "10.5", "control:8:5");
   INFO(r.dump() << s["deadline_misses"].dump());
   CHECK(s["deadline_misses"]["control"].get<int>() == 1);
   CHECK(slurp(d / "out" / "events.log").find("control: no command for") != std::string::npos);
@@ -234,10 +246,7 @@ TEST_CASE("splamd --sim: a stalled control thread: the ARCOS thread stops the ro
 
 TEST_CASE("splamd --sim: a stalled localization thread: reported, and the robot stops on its stale pose") {
   const fs::path d = fresh_dir("stall-loc");
-  REQUIRE(run({"--sim", "--quiet", "--duration", "10.5", "--stall", "localization:8:5", "--out", (d / "out").string()},
-              d / "log") == 0);
-  const nlohmann::json s = summary(d / "out");
-  const nlohmann::json r = nlohmann::json::parse(slurp(d / "out" / "sim_robot.json"));
+  const auto [s, r] = run_stalled(d, "10.5", "localization:8:5");
   INFO(r.dump() << s["deadline_misses"].dump());
   CHECK(s["deadline_misses"]["localization"].get<int>() == 1);
   CHECK(slurp(d / "out" / "events.log").find("localization: no pose for") != std::string::npos);
@@ -257,10 +266,7 @@ TEST_CASE("splamd --sim: the localization stalled for 1 s: a stop within 300 ms,
   // The reliability issue's case: every command carries its pose's stamp, and every scan reaches
   // the controller before its pose does; a scan not localized in time is a stop.
   const fs::path d = fresh_dir("stall-loc-1s");
-  REQUIRE(run({"--sim", "--quiet", "--duration", "20", "--stall", "localization:8:1", "--out", (d / "out").string()},
-              d / "log") == 0);
-  const nlohmann::json s = summary(d / "out");
-  const nlohmann::json r = nlohmann::json::parse(slurp(d / "out" / "sim_robot.json"));
+  const auto [s, r] = run_stalled(d, "20", "localization:8:1");
   INFO(s.dump(1));
   REQUIRE(s["stalls"].size() == 1);
   const nlohmann::json& st = s["stalls"][0];
